@@ -1,0 +1,381 @@
+"""Configuration: one frozen dataclass, the method registry and the paper's per-scenario presets.
+
+:class:`TrainConfig` holds everything. Its fields split in two:
+
+* static fields (sizes, counts, which loss terms are on, schedule lengths) fix the compiled
+  program and are hashable;
+* sweepable scalars (learning rate, clip ranges, schedule endpoints, KL coefficients, reward
+  weights) are gathered by :meth:`TrainConfig.hyper` into a :class:`Hyper` pytree that the
+  trainer takes as a traced argument, so a notebook can ``vmap`` over a grid of them.
+
+Each method (IRAT, the baselines and the ablations) is a :class:`Method`: a set of switches
+over the one trainer, never a copy of it. ``METHODS`` maps names to them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+
+from flax import struct
+
+# --------------------------------------------------------------------------------------
+# Methods
+# --------------------------------------------------------------------------------------
+
+OBJECTIVES = ("irat", "ppo", "pcgrad")
+REWARDS = ("individual", "team", "shaped", "transfer", "multi")
+
+
+@dataclass(frozen=True)
+class Method:
+    """Which loss terms, rewards and critics a method uses.
+
+    objective:
+        ``"irat"``: two actors, pi_I (behaviour, eq. 5) and pi_T (team, eq. 7), each with its
+        own critic; ``"ppo"``: one actor, one PPO-clip objective on ``reward``'s advantage;
+        ``"pcgrad"``: one actor, one PPO-clip objective per critic, gradients combined by
+        gradient surgery (Yu et al. 2020).
+    reward:
+        for single-actor methods, what the advantage is built from: ``"individual"`` (IR),
+        ``"team"`` (TR), ``"shaped"`` r_i + w r_hat (RS), ``"transfer"`` individual then team
+        (Transfer), ``"multi"`` two critics, standardised A_I + A_T (Multi-Critic, PCGrad).
+    icp, tcp, ikl, tkl:
+        IRAT's four parts: the cooperation-oriented clip of pi_I (eq. 2-4), the PPO clip of
+        pi_T (eq. 7), the KL regulariser of pi_I (eq. 5) and of pi_T (eq. 7).
+    """
+
+    objective: str
+    reward: str = "individual"
+    icp: bool = True
+    tcp: bool = True
+    ikl: bool = True
+    tkl: bool = True
+    description: str = ""
+
+    @property
+    def n_actors(self) -> int:
+        return 2 if self.objective == "irat" else 1
+
+    @property
+    def critics(self) -> tuple[str, ...]:
+        """Reward stream of each critic, in order."""
+        if self.objective == "irat" or self.reward == "multi":
+            return ("individual", "team")
+        return (self.reward,)
+
+
+def _irat(icp, tcp, ikl, tkl, description):
+    return Method("irat", "multi", icp=icp, tcp=tcp, ikl=ikl, tkl=tkl, description=description)
+
+
+METHODS: dict[str, Method] = {
+    "irat": _irat(True, True, True, True, "IRAT: both clips (ICP, TCP) and both KL terms"),
+    "ir": Method("ppo", "individual", description="MAPPO on the individual rewards only"),
+    "tr": Method("ppo", "team", description="MAPPO on the team reward only"),
+    "rs": Method("ppo", "shaped", description="MAPPO on r_i + w * r_hat (reward shaping)"),
+    "transfer": Method(
+        "ppo", "transfer", description="MAPPO on r_i until the switch update, then on r_hat"
+    ),
+    "multi_critic": Method(
+        "ppo", "multi", description="one actor, two critics, A = w_I A_I + w_T A_T"
+    ),
+    "pcgrad": Method(
+        "pcgrad", "multi", description="one actor, two PPO objectives, conflicting gradients projected"
+    ),
+    # Ablations of paper section 5.5 (reference section 3.7).
+    "kl": _irat(False, False, True, True, "ablation: both KL terms, no clips"),
+    "klicp": _irat(True, False, True, True, "ablation: both KL terms and ICP"),
+    "kltcp": _irat(False, True, True, True, "ablation: both KL terms and TCP"),
+    "cp": _irat(True, True, False, False, "ablation: both clips, no KL"),
+    "iklcp": _irat(True, True, True, False, "ablation: both clips and the individual KL"),
+    "tklcp": _irat(True, True, False, True, "ablation: both clips and the team KL"),
+}
+BASELINES = ("irat", "ir", "tr", "rs", "transfer", "multi_critic", "pcgrad")
+ABLATIONS = ("kl", "klicp", "kltcp", "cp", "iklcp", "tklcp", "irat")
+
+
+def get_method(name: str) -> Method:
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; valid methods: {', '.join(METHODS)}")
+    return METHODS[name]
+
+
+# --------------------------------------------------------------------------------------
+# Sweepable scalars
+# --------------------------------------------------------------------------------------
+
+
+@struct.dataclass
+class Hyper:
+    """Scalars the compiled program takes as traced inputs (vmappable for sweeps)."""
+
+    lr: float
+    clip_eps: float  # PPO clip of the behaviour policy (epsilon)
+    value_clip: float
+    zeta_start: float  # team-policy clip (eq. 7)
+    zeta_end: float
+    xi_start: float  # cooperation-oriented clip range (eq. 2)
+    xi_end: float
+    alpha_start: float  # KL coefficient of pi_I (eq. 5)
+    alpha_end: float
+    beta_start: float  # KL coefficient of pi_T (eq. 7)
+    beta_end: float
+    ent_start: float
+    ent_end: float
+    rs_weight: float  # RS: r_i + rs_weight * r_hat
+    mc_weight_individual: float  # Multi-Critic advantage weights
+    mc_weight_team: float
+
+
+HYPER_FIELDS = tuple(f.name for f in fields(Hyper))
+
+# --------------------------------------------------------------------------------------
+# The configuration
+# --------------------------------------------------------------------------------------
+
+ACTIVATIONS = ("tanh", "relu")
+LOG_STD = ("state", "learned")
+VALUE_NORMS = ("popart", "running", "none")
+KL_REDUCTIONS = ("sum", "mean")
+SIGMA_CLIPS = ("symmetric", "zero_to_xi")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything one training run needs. Defaults: the paper's continuous Predator-Prey."""
+
+    # --- problem ---
+    scenario: str = "predator_prey"  # any name of envs.REGISTRY
+    action: str = "continuous"  # "continuous" or "discrete"
+    method: str = "irat"  # any name of METHODS
+    env_overrides: tuple = ()  # ((param, value), ...) passed to envs.make
+    # --- budget and layout (reference section 5) ---
+    total_steps: int = 2_000_000  # env steps (one step of one env, all agents)
+    n_envs: int = 8
+    rollout_len: int = 25
+    eval_every: int = 25  # updates between evaluations
+    eval_envs: int = 8
+    eval_steps: int = 25
+    # --- base learner (Table B.1, reference 3.1) ---
+    epochs: int = 10
+    n_minibatches: int = 1
+    chunk_len: int = 10  # recurrent chunk length; 0 = whole rollout (full BPTT)
+    hidden: int = 64
+    activation: str = "tanh"  # the reference ran Tanh (the paper's table says ReLU)
+    log_std: str = "state"  # "state": tanh(Linear(h)) as the reference; "learned": a vector
+    value_norm: str = "popart"
+    popart_beta: float = 0.99999
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    huber_delta: float = 10.0
+    max_grad_norm: float = 10.0
+    adam_eps: float = 1e-5
+    bootstrap_truncation: bool = False  # the reference treats time-limit ends as terminal
+    # --- IRAT details ---
+    kl_reduction: str = "sum"  # Gaussian KL over action dims; the reference averages
+    sigma_clip: str = "symmetric"  # eq. 2; "zero_to_xi": the reference's continuous-Attack run
+    log_prob_floor: float = -50.0  # the reference clamps the other policy's log-prob
+    same_init: bool = True  # pi_T starts as a copy of pi_I (reference policy_use_same_init)
+    # --- schedule lengths, in updates (reference section 3.5) ---
+    xi_updates: int = 10_000
+    alpha_updates: int = 10_000
+    beta_updates: int = 10_000
+    zeta_updates: int = 10_000
+    ent_updates: int = 8_000
+    # Scale every schedule length by n_updates / schedule_reference_updates (for short runs).
+    scale_schedules: bool = False
+    schedule_reference_updates: int = 10_000
+    transfer_switch: float = 0.5  # fraction of the run after which Transfer uses r_hat
+    # --- sweepable scalars (see Hyper) ---
+    lr: float = 3e-4
+    clip_eps: float = 0.2
+    value_clip: float = 0.2
+    zeta_start: float = 0.2
+    zeta_end: float = 0.2
+    xi_start: float = 3.0
+    xi_end: float = 0.5
+    alpha_start: float = 0.0
+    alpha_end: float = 1.0
+    beta_start: float = 1.0
+    beta_end: float = 0.0
+    ent_start: float = 0.1
+    ent_end: float = 0.01
+    rs_weight: float = 1.0
+    mc_weight_individual: float = 1.0
+    mc_weight_team: float = 1.0
+
+    def __post_init__(self):
+        self.validate()
+
+    # -- derived sizes (never written back) ---------------------------------------------
+    @property
+    def steps_per_update(self) -> int:
+        return self.n_envs * self.rollout_len
+
+    @property
+    def n_evals(self) -> int:
+        """Evaluations after update 0 (one more is made before training)."""
+        return self.total_steps // (self.steps_per_update * self.eval_every)
+
+    @property
+    def n_updates(self) -> int:
+        """Updates actually run: a whole number of evaluation intervals."""
+        return self.n_evals * self.eval_every
+
+    @property
+    def chunk(self) -> int:
+        return self.rollout_len if self.chunk_len <= 0 else min(self.chunk_len, self.rollout_len)
+
+    @property
+    def method_spec(self) -> Method:
+        return get_method(self.method)
+
+    @property
+    def transfer_update(self) -> int:
+        return int(round(self.transfer_switch * self.n_updates))
+
+    def schedule_length(self, name: str) -> int:
+        n = getattr(self, f"{name}_updates")
+        if self.scale_schedules:
+            n = n * self.n_updates / self.schedule_reference_updates
+        return max(int(round(n)), 1)
+
+    def hyper(self) -> Hyper:
+        return Hyper(**{name: float(getattr(self, name)) for name in HYPER_FIELDS})
+
+    def replace(self, **changes) -> TrainConfig:
+        check_fields(changes)
+        return dataclasses.replace(self, **changes)
+
+    # -- validation -----------------------------------------------------------------------
+    def validate(self):
+        import envs
+
+        def choice(name, valid):
+            value = getattr(self, name)
+            if value not in valid:
+                raise ValueError(f"{name}={value!r} is not valid; choose one of: {', '.join(valid)}")
+
+        if self.scenario not in envs.REGISTRY:
+            raise ValueError(
+                f"unknown scenario {self.scenario!r}; valid scenarios: {', '.join(envs.names())}"
+            )
+        choice("action", envs.ACTION_TYPES)
+        get_method(self.method)
+        choice("activation", ACTIVATIONS)
+        choice("log_std", LOG_STD)
+        choice("value_norm", VALUE_NORMS)
+        choice("kl_reduction", KL_REDUCTIONS)
+        choice("sigma_clip", SIGMA_CLIPS)
+        positive = ("n_envs", "rollout_len", "eval_every", "eval_envs", "eval_steps", "epochs",
+                    "n_minibatches", "hidden", "total_steps")
+        for name in positive:
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        nonneg = ("lr", "clip_eps", "value_clip", "zeta_start", "zeta_end", "xi_start", "xi_end",
+                  "alpha_start", "alpha_end", "beta_start", "beta_end", "ent_start", "ent_end")
+        for name in nonneg:
+            if float(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.gamma <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
+            raise ValueError(f"gamma and gae_lambda must lie in [0, 1], got {self.gamma}, "
+                             f"{self.gae_lambda}")
+        if not 0.0 <= self.transfer_switch <= 1.0:
+            raise ValueError(f"transfer_switch must lie in [0, 1], got {self.transfer_switch}")
+        if self.n_evals < 1:
+            raise ValueError(
+                f"total_steps={self.total_steps} is shorter than one evaluation interval "
+                f"(eval_every={self.eval_every} updates x {self.steps_per_update} steps = "
+                f"{self.eval_every * self.steps_per_update} steps)"
+            )
+        n_chunks = -(-self.rollout_len // self.chunk)
+        if (self.n_envs * n_chunks) % self.n_minibatches:
+            raise ValueError(
+                f"n_minibatches={self.n_minibatches} must divide the {self.n_envs * n_chunks} "
+                f"(env, chunk) sequences of a rollout"
+            )
+
+
+CONFIG_FIELDS = tuple(f.name for f in fields(TrainConfig))
+
+
+def check_fields(changes: dict):
+    bad = sorted(set(changes) - set(CONFIG_FIELDS))
+    if bad:
+        raise ValueError(
+            f"unknown config field(s) {', '.join(map(repr, bad))}; valid fields: "
+            f"{', '.join(CONFIG_FIELDS)}"
+        )
+
+
+# --------------------------------------------------------------------------------------
+# Per-scenario presets (paper Table B.2, reference section 5)
+# --------------------------------------------------------------------------------------
+
+_PP = dict(lr=3e-4, ent_start=0.1, ent_end=0.01, ent_updates=8000, xi_start=3.0, xi_end=0.5,
+           xi_updates=10000, alpha_start=0.0, alpha_end=1.0, alpha_updates=10000,
+           beta_start=1.0, beta_end=0.0, beta_updates=10000)
+PRESETS: dict[tuple[str, str], dict] = {
+    ("predator_prey", "continuous"): _PP,
+    ("predator_prey_positive", "continuous"): _PP,
+    ("spread", "continuous"): dict(
+        lr=7e-4, ent_start=0.2, ent_end=0.05, ent_updates=9000, xi_start=3.0, xi_end=0.5,
+        xi_updates=10000, alpha_start=0.2, alpha_end=2.0, alpha_updates=10000,
+        beta_start=1.5, beta_end=0.0, beta_updates=8000),
+    ("attack", "continuous"): dict(_PP),
+    ("predator_prey", "discrete"): dict(
+        lr=7e-4, ent_start=0.1, ent_end=0.01, ent_updates=8000, xi_start=5.0, xi_end=3.0,
+        xi_updates=10000, alpha_start=0.0, alpha_end=1.5, alpha_updates=10000,
+        beta_start=0.8, beta_end=0.0, beta_updates=10000),
+    ("spread", "discrete"): dict(
+        lr=7e-4, ent_start=0.15, ent_end=0.01, ent_updates=9000, xi_start=3.0, xi_end=0.5,
+        xi_updates=10000, alpha_start=0.2, alpha_end=2.0, alpha_updates=10000,
+        beta_start=1.5, beta_end=0.0, beta_updates=6000),
+    ("attack", "discrete"): dict(
+        lr=7e-4, ent_start=0.3, ent_end=0.1, ent_updates=8000, xi_start=3.0, xi_end=0.5,
+        xi_updates=10000, alpha_start=0.0, alpha_end=1.0, alpha_updates=10000,
+        beta_start=1.0, beta_end=0.0, beta_updates=10000),
+}
+# No discrete positive-reward script exists; it uses the discrete Predator-Prey values.
+PRESETS[("predator_prey_positive", "discrete")] = PRESETS[("predator_prey", "discrete")]
+
+# What the reference code did where it departs from the paper's equations (issue text):
+# the continuous-Attack run clipped sigma to [0, xi], and the Gaussian KL is averaged.
+REFERENCE_VARIANT: dict[tuple[str, str], dict] = {
+    key: dict(kl_reduction="mean", **({"sigma_clip": "zero_to_xi"}
+                                      if key == ("attack", "continuous") else {}))
+    for key in PRESETS
+}
+VARIANTS = ("paper", "reference")
+
+
+def preset(scenario: str, action: str = "continuous", method: str = "irat",
+           variant: str = "paper", **overrides) -> TrainConfig:
+    """The paper's configuration for a scenario, then ``overrides`` on top.
+
+    ``variant="reference"`` also applies the reference code's departures from the paper's
+    equations (see ``REFERENCE_VARIANT``).
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; valid variants: {', '.join(VARIANTS)}")
+    check_fields(overrides)
+    values = dict(PRESETS.get((scenario, action), {}))
+    if variant == "reference":
+        values.update(REFERENCE_VARIANT.get((scenario, action), {}))
+    values.update(overrides)
+    return TrainConfig(scenario=scenario, action=action, method=method, **values)
+
+
+__all__ = [
+    "ABLATIONS",
+    "BASELINES",
+    "CONFIG_FIELDS",
+    "METHODS",
+    "PRESETS",
+    "Hyper",
+    "Method",
+    "TrainConfig",
+    "get_method",
+    "preset",
+]

@@ -1,0 +1,145 @@
+"""Recurrent actor and critic networks (paper Table B.1, reference section 3.1).
+
+Both share one trunk: ``LayerNorm(x) -> Dense(64) -> act -> LayerNorm -> Dense(64) -> act ->
+LayerNorm -> GRU(64) -> LayerNorm``. Weights use orthogonal initialisation (gain 5/3 for Tanh,
+sqrt(2) for ReLU; 1 for the GRU), biases zero. The actor head has gain 0.01; the critic head
+gain 1. The GRU state is zeroed where an episode starts (``start`` flags).
+
+Distributions are distrax: ``Categorical`` over 5 actions, or an independent Normal per action
+dimension whose log-std is ``tanh(Dense(h))`` (state-dependent, as the reference) or a learned
+vector.
+"""
+
+from __future__ import annotations
+
+import distrax
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+ACT = {"tanh": (nn.tanh, 5.0 / 3.0), "relu": (nn.relu, 2.0**0.5)}
+
+
+def ortho(gain):
+    return nn.initializers.orthogonal(gain)
+
+
+class GRU(nn.Module):
+    """One GRU layer stepped over time with episode-start resets. Inputs ``[T, B, F]``."""
+
+    hidden: int
+
+    @nn.compact
+    def __call__(self, h0, x, start):
+        cell = nn.GRUCell(
+            self.hidden, kernel_init=ortho(1.0), recurrent_kernel_init=ortho(1.0),
+            bias_init=nn.initializers.zeros,
+        )
+
+        def step(cell, h, inputs):
+            xt, st = inputs
+            h = jnp.where(st[:, None], 0.0, h)
+            h, y = cell(h, xt)
+            return h, y
+
+        scan = nn.scan(step, variable_broadcast="params", split_rngs={"params": False})
+        return scan(cell, h0, (x, start))
+
+
+class Trunk(nn.Module):
+    hidden: int
+    activation: str
+
+    @nn.compact
+    def __call__(self, h0, x, start):
+        act, gain = ACT[self.activation]
+        x = nn.LayerNorm()(x)
+        for _ in range(2):
+            x = nn.Dense(self.hidden, kernel_init=ortho(gain), bias_init=nn.initializers.zeros)(x)
+            x = nn.LayerNorm()(act(x))
+        h, y = GRU(self.hidden)(h0, x, start)
+        return h, nn.LayerNorm()(y)
+
+
+class Actor(nn.Module):
+    """Returns the final GRU state and the distribution parameters ``[T, B, A]``
+    (logits, or ``(mean, log_std)``)."""
+
+    action_dim: int
+    discrete: bool
+    hidden: int = 64
+    activation: str = "tanh"
+    log_std: str = "state"
+
+    @nn.compact
+    def __call__(self, h0, x, start):
+        h, y = Trunk(self.hidden, self.activation)(h0, x, start)
+        head = lambda name: nn.Dense(
+            self.action_dim, kernel_init=ortho(0.01), bias_init=nn.initializers.zeros, name=name
+        )
+        if self.discrete:
+            return h, DistParams(head("logits")(y), jnp.zeros(y.shape[:-1] + (0,)))
+        mean = head("mean")(y)
+        if self.log_std == "state":
+            log_std = jnp.tanh(nn.Dense(self.action_dim, kernel_init=ortho(0.01),
+                                        bias_init=nn.initializers.zeros, name="log_std")(y))
+        else:
+            log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
+            log_std = jnp.broadcast_to(log_std, mean.shape)
+        return h, DistParams(mean, log_std)
+
+
+class Critic(nn.Module):
+    """Returns the final GRU state and the (normalised) value ``[T, B]``."""
+
+    hidden: int = 64
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, h0, x, start):
+        h, y = Trunk(self.hidden, self.activation)(h0, x, start)
+        value = nn.Dense(1, kernel_init=ortho(1.0), bias_init=nn.initializers.zeros, name="head")(y)
+        return h, value[..., 0]
+
+
+@struct.dataclass
+class DistParams:
+    """Distribution parameters: ``a`` = logits (discrete) or mean; ``b`` = log-std (or empty)."""
+
+    a: jax.Array
+    b: jax.Array
+
+
+def distribution(p: DistParams, discrete: bool):
+    """The distrax distribution for ``p``; continuous actions are independent Normals per dim."""
+    if discrete:
+        return distrax.Categorical(logits=p.a)
+    return distrax.Normal(p.a, jnp.exp(p.b))
+
+
+def log_prob(p: DistParams, actions, discrete: bool):
+    d = distribution(p, discrete)
+    lp = d.log_prob(actions)
+    return lp if discrete else jnp.sum(lp, axis=-1)
+
+
+def entropy(p: DistParams, discrete: bool):
+    e = distribution(p, discrete).entropy()
+    return e if discrete else jnp.sum(e, axis=-1)
+
+
+def kl(p: DistParams, q: DistParams, discrete: bool, reduction: str = "sum"):
+    """Analytic ``KL(p || q)`` per sample; Gaussian KL summed (or averaged) over action dims."""
+    k = distribution(p, discrete).kl_divergence(distribution(q, discrete))
+    if discrete:
+        return k
+    return jnp.sum(k, axis=-1) if reduction == "sum" else jnp.mean(k, axis=-1)
+
+
+def sample(p: DistParams, key, discrete: bool):
+    return distribution(p, discrete).sample(seed=key)
+
+
+def mode(p: DistParams, discrete: bool):
+    return jnp.argmax(p.a, axis=-1) if discrete else p.a

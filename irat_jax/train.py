@@ -1,0 +1,594 @@
+"""The trainer: ``make_train(config)`` builds one jit-compilable program for any method.
+
+    trainer = make_train(config)
+    state, metrics = jax.jit(trainer.train)(key)            # one seed
+    state, metrics = jax.jit(jax.vmap(trainer.train))(keys)  # many seeds, one program
+
+One update (``_update``) is: a rollout of ``rollout_len`` steps in ``n_envs`` environments with
+the behaviour policy (pi_I for IRAT); GAE for every critic's reward stream; value-normaliser
+update; ``epochs`` passes over ``n_minibatches`` minibatches of recurrent chunks, each one
+gradient step on every network. ``eval_every`` updates form a block that ends with a
+deterministic evaluation of both policies; the whole run is a ``lax.scan`` over blocks.
+
+The two actors of IRAT read the same observations, so their parameters are stacked on a
+leading axis and applied with ``vmap`` (one batched matmul instead of two). A centralised
+critic without agent id gives every agent of an environment the same value, so it runs once
+per environment rather than once per agent. Neither changes the mathematics.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+import envs
+from irat_jax import advantages as adv_lib
+from irat_jax import losses
+from irat_jax import networks as nets
+from irat_jax.config import Hyper, TrainConfig
+from irat_jax.pcgrad import pcgrad_sum
+from irat_jax.schedules import make_schedules
+
+
+@struct.dataclass
+class Params:
+    actors: Any  # stacked on a leading axis: [n_actors, ...]
+    critics: tuple  # one parameter tree per critic
+
+
+@struct.dataclass
+class EpisodeStats:
+    team_return: jax.Array  # [E] running sums of the episode in progress
+    individual_return: jax.Array  # [E]
+    length: jax.Array  # [E]
+
+
+@struct.dataclass
+class RunnerState:
+    params: Params
+    opt_state: Any
+    value_norms: tuple  # one ValueNorm per critic
+    env_state: Any
+    obs: jax.Array  # [E, N, O]
+    start: jax.Array  # [E]: obs is the first of an episode
+    actor_h: jax.Array  # [K, E*N, H]
+    critic_h: tuple  # per critic [E, H] (global input) or [E*N, H] (local input)
+    episodes: EpisodeStats
+    update: jax.Array
+    key: jax.Array
+
+
+@struct.dataclass
+class Transition:
+    obs: jax.Array
+    start: jax.Array
+    actor_h: jax.Array
+    critic_h: tuple
+    action: jax.Array
+    logp: jax.Array  # [K, E*N]: log-prob of the action under every actor at rollout time
+    dist: nets.DistParams  # [K, E*N, A]
+    values: tuple  # per critic, normalised, [rows]
+    final_values: tuple  # per critic, value of the episode's final obs (bootstrap only)
+    reward_individual: jax.Array  # [E, N]
+    reward_team: jax.Array  # [E]
+    terminated: jax.Array
+    truncated: jax.Array
+
+
+class Trainer:
+    """Built by :func:`make_train`; its methods are pure and jit/vmap-able."""
+
+    def __init__(self, config: TrainConfig):
+        self.config = c = config
+        self.method = m = config.method_spec
+        env, self.env_params = envs.make(c.scenario, action=c.action, **dict(c.env_overrides))
+        self.env = envs.AutoReset(env)
+        self.n_agents, self.obs_dim = env.n_agents, env.obs_dim
+        self.discrete = env.discrete
+        self.K = m.n_actors
+        self.streams = m.critics
+        # Input of each critic: the global state, except Multi-Critic/PCGrad's individual
+        # critic, which the reference feeds the local observation.
+        self.critic_local = tuple(
+            m.objective != "irat" and m.reward == "multi" and s == "individual"
+            for s in self.streams
+        )
+        self.actor = nets.Actor(env.action_dim, env.discrete, c.hidden, c.activation, c.log_std)
+        self.critic = nets.Critic(c.hidden, c.activation)
+        self.coefficients = make_schedules(c)
+        self.optimizer = optax.scale_by_adam(eps=c.adam_eps)
+        self.team_actor = self.K - 1  # the policy evaluated for the team objective
+
+    # ------------------------------------------------------------------ helpers
+    def _critic_rows(self, local: bool, n_env: int) -> int:
+        return n_env * self.n_agents if local else n_env
+
+    def _critic_input(self, obs, local: bool):
+        """``obs [..., E, N, O]`` -> critic input ``[..., rows, F]``."""
+        lead = obs.shape[:-3]
+        e = obs.shape[-3]
+        if local:
+            return obs.reshape(lead + (e * self.n_agents, self.obs_dim))
+        return obs.reshape(lead + (e, self.n_agents * self.obs_dim))
+
+    def _critic_start(self, start, local: bool):
+        """Episode-start flags ``[..., E]`` -> ``[..., rows]``."""
+        if local:
+            return jnp.repeat(start, self.n_agents, axis=-1)
+        return start
+
+    def _per_agent(self, x, local: bool):
+        """Critic output ``[..., rows]`` -> ``[..., E, N]``."""
+        if local:
+            return x.reshape(x.shape[:-1] + (-1, self.n_agents))
+        return jnp.broadcast_to(x[..., None], x.shape + (self.n_agents,))
+
+    def _apply_actors(self, actor_params, h, x, start):
+        """All actors on the same inputs: ``x [T, B, O]`` -> ``h [K, B, H]``, dist ``[K, T, B, A]``."""
+        return jax.vmap(self.actor.apply, in_axes=(0, 0, None, None))(actor_params, h, x, start)
+
+    # ------------------------------------------------------------------ init
+    def init(self, key, hyper: Hyper | None = None) -> RunnerState:
+        c = self.config
+        key, k_actor, k_actor2, k_env, *k_critics = jax.random.split(key, 5 + len(self.streams))
+        n_rows = c.n_envs * self.n_agents
+        dummy_h = jnp.zeros((1, c.hidden))
+        dummy_start = jnp.zeros((1, 1), bool)
+        actor_init = lambda k: self.actor.init(
+            k, dummy_h, jnp.zeros((1, 1, self.obs_dim)), dummy_start
+        )
+        if self.K == 2 and not c.same_init:
+            actors = jax.vmap(actor_init)(jnp.stack([k_actor, k_actor2]))
+        else:
+            one = actor_init(k_actor)
+            actors = jax.tree.map(lambda p: jnp.stack([p] * self.K), one)
+        critics = []
+        for i, local in enumerate(self.critic_local):
+            width = self.obs_dim if local else self.obs_dim * self.n_agents
+            # IRAT's two critics start identical (the reference deep-copies the policy).
+            k = k_critics[0] if (self.K == 2 and c.same_init) else k_critics[i]
+            critics.append(self.critic.init(k, dummy_h, jnp.zeros((1, 1, width)), dummy_start))
+        params = Params(actors=actors, critics=tuple(critics))
+        obs, env_state = jax.vmap(self.env.reset, in_axes=(0, None))(
+            jax.random.split(k_env, c.n_envs), self.env_params
+        )
+        zeros_e = jnp.zeros((c.n_envs,))
+        return RunnerState(
+            params=params,
+            opt_state=self.optimizer.init(params),
+            value_norms=tuple(adv_lib.ValueNorm.create() for _ in self.streams),
+            env_state=env_state,
+            obs=obs,
+            start=jnp.ones((c.n_envs,), bool),
+            actor_h=jnp.zeros((self.K, n_rows, c.hidden)),
+            critic_h=tuple(
+                jnp.zeros((self._critic_rows(lc, c.n_envs), c.hidden)) for lc in self.critic_local
+            ),
+            episodes=EpisodeStats(zeros_e, zeros_e, zeros_e),
+            update=jnp.int32(0),
+            key=key,
+        )
+
+    # ------------------------------------------------------------------ rollout
+    def _values(self, params, critic_h, obs, start, norms):
+        """One critic step for every critic: new hidden states, normalised and raw values."""
+        hs, vs, raw = [], [], []
+        for i, local in enumerate(self.critic_local):
+            h, v = self.critic.apply(
+                params.critics[i], critic_h[i],
+                self._critic_input(obs, local)[None], self._critic_start(start, local)[None],
+            )
+            hs.append(h)
+            vs.append(v[0])
+            raw.append(adv_lib.denormalize(norms[i], v[0], self.config.value_norm))
+        return tuple(hs), tuple(vs), tuple(raw)
+
+    def _rollout(self, rs: RunnerState):
+        c = self.config
+        E, N = c.n_envs, self.n_agents
+
+        def step(rs: RunnerState, key):
+            k_act, k_env = jax.random.split(key)
+            p = rs.params
+            start_rows = jnp.repeat(rs.start, N)
+            actor_h, dist = self._apply_actors(
+                p.actors, rs.actor_h, rs.obs.reshape(1, E * N, -1), start_rows[None]
+            )
+            dist = jax.tree.map(lambda x: x[:, 0], dist)  # [K, E*N, A]
+            behaviour = jax.tree.map(lambda x: x[0], dist)
+            action = nets.sample(behaviour, k_act, self.discrete)
+            logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
+            critic_h, values, _ = self._values(p, rs.critic_h, rs.obs, rs.start, rs.value_norms)
+            env_action = action.reshape((E, N) + action.shape[1:])
+            obs, env_state, rew, done, info = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
+                jax.random.split(k_env, E), rs.env_state, env_action, self.env_params
+            )
+            over = done.episode_over
+            if c.bootstrap_truncation:
+                _, final_values, _ = self._values(
+                    p, critic_h, info["final_obs"], jnp.zeros_like(over), rs.value_norms
+                )
+            else:
+                final_values = values
+            ep = rs.episodes
+            ep = EpisodeStats(
+                ep.team_return + rew.team, ep.individual_return + rew.individual.mean(-1),
+                ep.length + 1,
+            )
+            finished = (over, ep)
+            keep = lambda x: jnp.where(over, 0.0, x)
+            transition = Transition(
+                obs=rs.obs, start=rs.start, actor_h=rs.actor_h, critic_h=rs.critic_h,
+                action=action, logp=logp, dist=dist, values=values, final_values=final_values,
+                reward_individual=rew.individual, reward_team=rew.team,
+                terminated=done.terminated, truncated=done.truncated,
+            )
+            rs = rs.replace(
+                env_state=env_state, obs=obs, start=over, actor_h=actor_h, critic_h=critic_h,
+                episodes=jax.tree.map(keep, ep),
+            )
+            return rs, (transition, finished)
+
+        key, k_roll = jax.random.split(rs.key)
+        rs = rs.replace(key=key)
+        rs, (traj, (over, ep)) = jax.lax.scan(step, rs, jax.random.split(k_roll, c.rollout_len))
+        n_done = jnp.sum(over)
+        stats = {
+            "train/episodes": n_done.astype(jnp.float32),
+            "train/team_return": jnp.sum(jnp.where(over, ep.team_return, 0.0))
+            / jnp.maximum(n_done, 1),
+            "train/individual_reward": jnp.mean(traj.reward_individual),
+            "train/team_reward": jnp.mean(traj.reward_team),
+        }
+        return rs, traj, stats
+
+    # ------------------------------------------------------------------ targets
+    def _reward_weights(self, stream, hyper, update):
+        """``(w_individual, w_team)`` of a reward stream at this update."""
+        one, zero = jnp.float32(1.0), jnp.float32(0.0)
+        if stream == "individual":
+            return one, zero
+        if stream == "team":
+            return zero, one
+        if stream == "shaped":
+            return one, jnp.float32(hyper.rs_weight)
+        if stream == "transfer":
+            switched = update >= self.config.transfer_update
+            return jnp.where(switched, zero, one), jnp.where(switched, one, zero)
+        raise ValueError(f"unknown reward stream {stream!r}")
+
+    def _targets(self, rs: RunnerState, traj: Transition, hyper):
+        """Per critic: normalised values and targets, standardised advantages ``[T, E, N]``;
+        value normalisers updated, PopArt heads rescaled."""
+        c = self.config
+        _, last_values, last_raw = self._values(
+            rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms
+        )
+        over = traj.terminated | traj.truncated
+        terminal = traj.terminated if c.bootstrap_truncation else over
+        per_agent = lambda x: x[..., None]
+        out, norms, critics, weights = [], [], list(rs.params.critics), {}
+        for i, (stream, local) in enumerate(zip(self.streams, self.critic_local, strict=True)):
+            stats = rs.value_norms[i]
+            raw = adv_lib.denormalize(stats, traj.values[i], c.value_norm)  # [T, rows]
+            next_raw = jnp.concatenate([raw[1:], last_raw[i][None]], axis=0)
+            if c.bootstrap_truncation:
+                final_raw = adv_lib.denormalize(stats, traj.final_values[i], c.value_norm)
+                trunc_rows = self._critic_start(traj.truncated, local)
+                next_raw = jnp.where(trunc_rows, final_raw, next_raw)
+            w_i, w_t = self._reward_weights(stream, hyper, rs.update)
+            weights[f"critic{i}/w_individual"], weights[f"critic{i}/w_team"] = w_i, w_t
+            reward = w_i * traj.reward_individual + w_t * per_agent(traj.reward_team)
+            advantage, returns = adv_lib.gae(
+                reward, self._per_agent(raw, local), self._per_agent(next_raw, local),
+                per_agent(terminal), per_agent(over), c.gamma, c.gae_lambda,
+            )
+            new_stats = stats
+            if c.value_norm != "none":
+                new_stats = stats.update(returns, 1.0, c.popart_beta)
+            if c.value_norm == "popart":
+                head = critics[i]["params"]["head"]
+                critics[i] = {"params": {**critics[i]["params"],
+                                         "head": adv_lib.popart_rescale(head, stats, new_stats)}}
+            out.append({
+                "value_old": adv_lib.normalize(new_stats, self._per_agent(raw, local), c.value_norm),
+                "target": adv_lib.normalize(new_stats, returns, c.value_norm),
+                "adv": adv_lib.standardise(advantage, 1.0),
+            })
+            norms.append(new_stats)
+        params = rs.params.replace(critics=tuple(critics))
+        return rs.replace(params=params, value_norms=tuple(norms)), out, weights
+
+    # ------------------------------------------------------------------ batches
+    def _chunk(self, x, pad_value=0):
+        """``[T, E, ...]`` -> ``[L, C*E, ...]``: time padded to ``C*L`` and cut into chunks."""
+        c = self.config
+        L = c.chunk
+        n_chunks = -(-c.rollout_len // L)
+        pad = n_chunks * L - c.rollout_len
+        if pad:
+            x = jnp.concatenate([x, jnp.full((pad,) + x.shape[1:], pad_value, x.dtype)], axis=0)
+        x = x.reshape((n_chunks, L) + x.shape[1:])
+        x = jnp.swapaxes(x, 0, 1)
+        return x.reshape((L, n_chunks * x.shape[2]) + x.shape[3:])
+
+    def _chunk_starts(self, x):
+        """Hidden state at the first step of each chunk: ``[T, ...]`` -> ``[C, ...]``."""
+        return x[:: self.config.chunk]
+
+    def _batch(self, traj: Transition, targets):
+        """The rollout as training sequences: every leaf ``[L, S, ...]`` with ``S`` = (chunk,
+        env) sequences, except the chunks' initial hidden states: actors ``[K, S, N, H]``,
+        critics ``[S, H]`` (global input) or ``[S, N, H]`` (local input)."""
+        c = self.config
+        E, N, K = c.n_envs, self.n_agents, self.K
+        rows = lambda x: x.reshape(x.shape[:1] + (E, N) + x.shape[2:])  # [T, E*N, ...]
+        actor_last = lambda x: rows(jnp.moveaxis(x, 1, 2))  # [T, K, E*N, ...] -> [T, E, N, K, ...]
+        act_h = self._chunk_starts(jnp.moveaxis(traj.actor_h, 1, 0))  # [K, C, E*N, H]
+        seq = {
+            "obs": self._chunk(traj.obs),
+            "start": self._chunk(traj.start, True),
+            "valid": self._chunk(jnp.ones((c.rollout_len, E), jnp.float32)),
+            "action": self._chunk(rows(traj.action)),
+            "logp": self._chunk(actor_last(traj.logp)),  # [L, S, N, K]
+            "dist": jax.tree.map(lambda x: self._chunk(actor_last(x)), traj.dist),
+            "targets": [{k: self._chunk(v) for k, v in t.items()} for t in targets],
+            "actor_h": act_h.reshape((K, -1, N, c.hidden)),
+        }
+        critic_h = tuple(
+            self._chunk_starts(h).reshape((-1, N, c.hidden) if lc else (-1, c.hidden))
+            for h, lc in zip(traj.critic_h, self.critic_local, strict=True)
+        )
+        return seq, critic_h
+
+    # ------------------------------------------------------------------ losses
+    def _loss(self, params: Params, mb, coef, hyper):
+        """Every objective term on one minibatch. Returns ``(losses, metrics)`` where ``losses``
+        is a dict of scalar losses to minimise (see ``_grads`` for how they combine)."""
+        c, m = self.config, self.method
+        L, S, N = mb["valid"].shape[0], mb["valid"].shape[1], self.n_agents
+        valid = jnp.broadcast_to(mb["valid"][..., None], (L, S, N))
+        mean = lambda x: losses.masked_mean(x, valid)
+        start_rows = jnp.repeat(mb["start"], N, axis=1)
+        _, dist = self._apply_actors(
+            params.actors, mb["actor_h"].reshape(self.K, S * N, -1),
+            mb["obs"].reshape(L, S * N, -1), start_rows,
+        )
+        dist = jax.tree.map(lambda x: x.reshape((self.K, L, S, N) + x.shape[3:]), dist)
+        action = mb["action"]
+        logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
+        ent = jax.vmap(nets.entropy, in_axes=(0, None))(dist, self.discrete)
+        logp_old = jnp.moveaxis(mb["logp"], -1, 0)  # [K, L, S, N]
+        dist_old = jax.tree.map(lambda x: jnp.moveaxis(x, 3, 0), mb["dist"])  # [K, L, S, N, A]
+        adv = [t["adv"] for t in mb["targets"]]
+        pick = lambda d, k: jax.tree.map(lambda x: x[k], d)
+        zero = jnp.float32(0.0)
+        metrics = {}
+
+        ratio = jnp.exp(logp[0] - logp_old[0])
+        metrics["pi_I/ppo_clip_frac"] = mean(
+            losses.clip_fraction(ratio, 1 - hyper.clip_eps, 1 + hyper.clip_eps))
+        metrics["pi_I/entropy"] = mean(ent[0])
+        out = {}
+        if m.objective == "irat":
+            d_team_old, d_ind_old = pick(dist_old, 1), pick(dist_old, 0)
+            j_i, sigma, j_clip, _ = losses.irat_individual(
+                logp[0], logp_old[0], logp_old[1], adv[0], hyper.clip_eps, coef.xi,
+                c.sigma_clip, m.icp, c.log_prob_floor,
+            )
+            kl_i = nets.kl(d_team_old, pick(dist, 0), self.discrete, c.kl_reduction)
+            ikl = coef.alpha * mean(kl_i) if m.ikl else zero
+            j_t, rho = losses.irat_team(logp[1], logp_old[0], adv[1], coef.zeta, m.tcp,
+                                        c.log_prob_floor)
+            kl_t = nets.kl(d_ind_old, pick(dist, 1), self.discrete, c.kl_reduction)
+            tkl = coef.beta * mean(kl_t) if m.tkl else zero
+            out["pi_I"] = -mean(j_i) - coef.ent * mean(ent[0]) + ikl
+            out["pi_T"] = -mean(j_t) - coef.ent * mean(ent[1]) + tkl
+            low, high = ((0.0, coef.xi) if c.sigma_clip == "zero_to_xi"
+                         else (1 - coef.xi, 1 + coef.xi))
+            metrics.update({
+                "pi_I/surrogate": mean(j_i),
+                "pi_I/sigma": mean(sigma),
+                "pi_I/sigma_clip_frac": mean(losses.clip_fraction(sigma, low, high)),
+                "pi_I/icp_active_frac": mean((j_i != j_clip).astype(jnp.float32)),
+                "pi_I/kl": mean(kl_i), "pi_I/kl_term": ikl,
+                "pi_T/surrogate": mean(j_t),
+                "pi_T/rho": mean(rho),
+                "pi_T/clip_frac": mean(losses.clip_fraction(rho, 1 - coef.zeta, 1 + coef.zeta)),
+                "pi_T/tcp_active_frac": mean((j_t != rho * adv[1]).astype(jnp.float32)),
+                "pi_T/kl": mean(kl_t), "pi_T/kl_term": tkl,
+                "pi_T/entropy": mean(ent[1]),
+            })
+        else:
+            if m.reward == "multi" and m.objective == "ppo":
+                a = [hyper.mc_weight_individual * adv[0] + hyper.mc_weight_team * adv[1]]
+            else:
+                a = adv
+            surrogates = [mean(losses.ppo_clip(ratio, x, hyper.clip_eps)) for x in a]
+            for i, s in enumerate(surrogates):
+                out[f"pi_I/objective{i}"] = -s
+            out["pi_I/entropy"] = -coef.ent * mean(ent[0])
+            metrics["pi_I/surrogate"] = sum(surrogates)
+            for name in ("pi_I/sigma", "pi_I/sigma_clip_frac", "pi_I/icp_active_frac",
+                         "pi_I/kl", "pi_I/kl_term", "pi_T/surrogate", "pi_T/rho",
+                         "pi_T/clip_frac", "pi_T/tcp_active_frac", "pi_T/kl", "pi_T/kl_term",
+                         "pi_T/entropy"):
+                metrics[name] = zero
+
+        for i, (stream, local) in enumerate(zip(self.streams, self.critic_local, strict=True)):
+            t = mb["targets"][i]
+            inp = mb["obs"].reshape(L, S, -1) if not local else mb["obs"].reshape(L, S * N, -1)
+            h0 = mb["critic_h"][i].reshape(-1, c.hidden)
+            st = mb["start"] if not local else start_rows
+            _, v = self.critic.apply(params.critics[i], h0, inp, st)
+            v = v[..., None] if not local else v.reshape(L, S, N)
+            v = jnp.broadcast_to(v, (L, S, N))
+            vl = mean(losses.clipped_value_loss(v, t["value_old"], t["target"], hyper.value_clip,
+                                                c.huber_delta))
+            out[f"value/{stream}"] = vl
+            metrics[f"value/{stream}"] = vl
+        return out, metrics
+
+    def _grads(self, params, mb, coef, hyper):
+        """Gradients of every network. Actors and critics have disjoint parameters, so the
+        sum of all losses gives each its own gradient; PCGrad instead combines the two
+        objectives' actor gradients by surgery."""
+        if self.method.objective != "pcgrad":
+            def total(p):
+                out, metrics = self._loss(p, mb, coef, hyper)
+                return sum(out.values()), metrics
+
+            grads, metrics = jax.grad(total, has_aux=True)(params)
+            metrics["pcgrad/conflict"] = jnp.float32(0.0)
+            return grads, metrics
+
+        def parts(p):
+            out, metrics = self._loss(p, mb, coef, hyper)
+            rest = sum(v for k, v in out.items() if not k.startswith("pi_I/objective"))
+            return jnp.stack([out["pi_I/objective0"], out["pi_I/objective1"], rest]), metrics
+
+        jac, metrics = jax.jacrev(parts, has_aux=True)(params)
+        g = [jax.tree.map(lambda x, i=i: x[i], jac) for i in range(3)]
+        actors, conflict = pcgrad_sum(g[0].actors, g[1].actors)
+        actors = jax.tree.map(jnp.add, actors, g[2].actors)
+        metrics["pcgrad/conflict"] = conflict.astype(jnp.float32)
+        return Params(actors=actors, critics=g[2].critics), metrics
+
+    def _clip_grads(self, grads: Params):
+        """Global-norm clipping per network (each actor, each critic), as the reference's
+        four separately clipped optimisers."""
+        max_norm = self.config.max_grad_norm
+
+        def clip(tree, axis_sum):
+            sq = sum(jnp.sum(x**2, axis=axis_sum(x)) for x in jax.tree.leaves(tree))
+            norm = jnp.sqrt(sq)
+            scale = jnp.minimum(1.0, max_norm / jnp.maximum(norm, 1e-12))
+            return jax.tree.map(
+                lambda x: x * jnp.reshape(scale, scale.shape + (1,) * (x.ndim - scale.ndim)), tree
+            ), norm
+
+        actors, actor_norm = clip(grads.actors, lambda x: tuple(range(1, x.ndim)))
+        critics, critic_norms = zip(*(clip(g, lambda x: None) for g in grads.critics),
+                                    strict=True)
+        return Params(actors=actors, critics=tuple(critics)), actor_norm, critic_norms
+
+    # ------------------------------------------------------------------ update
+    def _update(self, rs: RunnerState, hyper: Hyper):
+        c = self.config
+        coef = self.coefficients(hyper, rs.update)
+        rs, traj, rollout_stats = self._rollout(rs)
+        rs, targets, weights = self._targets(rs, traj, hyper)
+        seq, critic_h = self._batch(traj, targets)
+        n_seq = seq["valid"].shape[1]
+        mb_size = n_seq // c.n_minibatches
+
+        def epoch(carry, key):
+            perm = jax.random.permutation(key, n_seq)
+            seq_p = jax.tree.map(lambda x: jnp.take(x, perm, axis=1), seq)
+            critic_h_p = tuple(jnp.take(h, perm, axis=0) for h in critic_h)
+
+            def minibatch(carry, i):
+                params, opt_state = carry
+                sl = lambda x, axis: jax.lax.dynamic_slice_in_dim(x, i * mb_size, mb_size, axis)
+                mb = jax.tree.map(lambda x: sl(x, 1), seq_p)
+                mb["critic_h"] = tuple(sl(h, 0) for h in critic_h_p)
+                grads, metrics = self._grads(params, mb, coef, hyper)
+                grads, actor_norm, critic_norms = self._clip_grads(grads)
+                updates, opt_state = self.optimizer.update(grads, opt_state, params)
+                params = jax.tree.map(lambda p, u: p - hyper.lr * u, params, updates)
+                metrics["grad_norm/pi_I"] = actor_norm[0]
+                metrics["grad_norm/pi_T"] = actor_norm[-1] if self.K == 2 else jnp.float32(0.0)
+                return (params, opt_state), metrics
+
+            return jax.lax.scan(minibatch, carry, jnp.arange(c.n_minibatches))
+
+        key, k_epochs = jax.random.split(rs.key)
+        (params, opt_state), metrics = jax.lax.scan(
+            epoch, (rs.params, rs.opt_state), jax.random.split(k_epochs, c.epochs)
+        )
+        metrics = jax.tree.map(jnp.mean, metrics)
+        metrics.update(rollout_stats)
+        metrics.update(weights)
+        metrics.update({f"coef/{k}": v for k, v in vars(coef).items()})
+        rs = rs.replace(params=params, opt_state=opt_state, update=rs.update + 1, key=key)
+        return rs, metrics
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self, rs: RunnerState, key):
+        """Deterministic episodes of every actor in fresh environments (reference 3.6):
+        ``eval_envs`` envs, ``eval_steps`` steps, GRU from zero, common random numbers for
+        all actors. Returns team return per episode and mean individual reward per step."""
+        c = self.config
+        E, N = c.eval_envs, self.n_agents
+        k_reset, k_steps = jax.random.split(key)
+        obs0, st0 = jax.vmap(self.env.reset, in_axes=(0, None))(
+            jax.random.split(k_reset, E), self.env_params
+        )
+
+        def run(actor_params):
+            def step(carry, key):
+                obs, st, h, start = carry
+                h, dist = self.actor.apply(
+                    actor_params, h, obs.reshape(1, E * N, -1), jnp.repeat(start, N)[None]
+                )
+                a = nets.mode(jax.tree.map(lambda x: x[0], dist), self.discrete)
+                obs, st, rew, done, _ = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
+                    jax.random.split(key, E), st, a.reshape((E, N) + a.shape[1:]),
+                    self.env_params,
+                )
+                return (obs, st, h, done.episode_over), (rew.team, rew.individual.mean(-1))
+
+            init = (obs0, st0, jnp.zeros((E * N, c.hidden)), jnp.ones((E,), bool))
+            _, (team, ind) = jax.lax.scan(step, init, jax.random.split(k_steps, c.eval_steps))
+            return jnp.mean(jnp.sum(team, axis=0)), jnp.mean(ind)
+
+        team, ind = jax.vmap(run)(rs.params.actors)
+        t, i = self.team_actor, 0
+        return {
+            "eval/team_return": team[t],  # the team policy (the only policy if one actor)
+            "eval/team_return_individual_policy": team[i],
+            "eval/individual_reward": ind[t],
+            "eval/individual_reward_individual_policy": ind[i],
+            "eval/exp_individual_reward": jnp.exp(ind[t]),
+            "eval/exp_individual_reward_individual_policy": jnp.exp(ind[i]),
+        }
+
+    # ------------------------------------------------------------------ driving
+    def _block(self, rs: RunnerState, hyper: Hyper):
+        """``eval_every`` updates, then one evaluation."""
+        rs, train_metrics = jax.lax.scan(
+            lambda s, _: self._update(s, hyper), rs, None, length=self.config.eval_every
+        )
+        key, k_eval = jax.random.split(rs.key)
+        rs = rs.replace(key=key)
+        return rs, (train_metrics, self.evaluate(rs, k_eval))
+
+    def run(self, rs: RunnerState, hyper: Hyper, n_blocks: int):
+        """Continue training for ``n_blocks`` evaluation intervals. Metrics: train
+        ``[n_blocks, eval_every]``, eval ``[n_blocks]``."""
+        return jax.lax.scan(lambda s, _: self._block(s, hyper), rs, None, length=n_blocks)
+
+    def initial_eval(self, rs: RunnerState):
+        key, k_eval = jax.random.split(rs.key)
+        return rs.replace(key=key), self.evaluate(rs, k_eval)
+
+    def train(self, key, hyper: Hyper | None = None):
+        """The whole run. Returns ``(state, metrics)``; ``metrics["train"]`` leaves are
+        ``[n_updates]`` and ``metrics["eval"]`` leaves ``[n_evals + 1]`` (the first before
+        any update)."""
+        hyper = self.config.hyper() if hyper is None else hyper
+        rs = self.init(key, hyper)
+        rs, eval0 = self.initial_eval(rs)
+        rs, (train_m, eval_m) = self.run(rs, hyper, self.config.n_evals)
+        train_m = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), train_m)
+        eval_m = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), eval0, eval_m)
+        return rs, {"train": train_m, "eval": eval_m}
+
+
+def make_train(config: TrainConfig) -> Trainer:
+    """Build the trainer for ``config``; ``trainer.train(key[, hyper])`` is the whole run."""
+    return Trainer(config)
