@@ -83,7 +83,8 @@ class MultiAgentEnv:
     def __post_init__(self):
         if self.action_type not in ACTION_TYPES:
             raise ValueError(
-                f"unknown action type {self.action_type!r}; valid choices: {', '.join(ACTION_TYPES)}"
+                f"unknown action type {self.action_type!r}; "
+                f"valid choices: {', '.join(ACTION_TYPES)}"
             )
 
     # -- spaces ----------------------------------------------------------------------------

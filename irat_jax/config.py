@@ -81,7 +81,9 @@ METHODS: dict[str, Method] = {
         "ppo", "multi", description="one actor, two critics, A = w_I A_I + w_T A_T"
     ),
     "pcgrad": Method(
-        "pcgrad", "multi", description="one actor, two PPO objectives, conflicting gradients projected"
+        "pcgrad",
+        "multi",
+        description="one actor, two PPO objectives, conflicting gradients projected",
     ),
     # Ablations of paper section 5.5 (reference section 3.7).
     "kl": _irat(False, False, True, True, "ablation: both KL terms, no clips"),
@@ -255,7 +257,9 @@ class TrainConfig:
         def choice(name, valid):
             value = getattr(self, name)
             if value not in valid:
-                raise ValueError(f"{name}={value!r} is not valid; choose one of: {', '.join(valid)}")
+                raise ValueError(
+                    f"{name}={value!r} is not valid; choose one of: {', '.join(valid)}"
+                )
 
         if self.scenario not in envs.REGISTRY:
             raise ValueError(

@@ -29,7 +29,8 @@ class Coefficients:
 
 def make_schedules(config):
     """Build ``coefficients(hyper, update) -> Coefficients`` once from the static config."""
-    lengths = {name: config.schedule_length(name) for name in ("xi", "alpha", "beta", "zeta", "ent")}
+    names = ("xi", "alpha", "beta", "zeta", "ent")
+    lengths = {name: config.schedule_length(name) for name in names}
 
     def coefficients(hyper, update) -> Coefficients:
         value = lambda name: linear(

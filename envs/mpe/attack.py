@@ -71,7 +71,9 @@ class Attack(ParticleEnv):
 
     def init_state(self, key, p):
         k_a, k_l = jax.random.split(key)
-        agents = p.agent_spawn * jax.random.uniform(k_a, (self.n_agents, 2), minval=-1.0, maxval=1.0)
+        agents = p.agent_spawn * jax.random.uniform(
+            k_a, (self.n_agents, 2), minval=-1.0, maxval=1.0
+        )
         lms = p.landmark_spawn * jax.random.uniform(
             k_l, (self.n_landmarks, 2), minval=-1.0, maxval=1.0
         )

@@ -50,8 +50,9 @@ def collision_forces(
     n = pos.shape[0]
     delta, dist = pairwise_delta(pos)
     not_self = ~jnp.eye(n, dtype=bool)
-    # The diagonal (and any exactly coincident pair) would divide by zero; its force is masked.
-    safe_dist = jnp.where(not_self, dist, 1.0)
+    # The diagonal (and any exactly coincident pair) would divide by zero. delta is 0 there,
+    # so dividing by 1 instead gives zero force rather than NaN.
+    safe_dist = jnp.where(dist > 0.0, dist, 1.0)
     dist_min = props.size[:, None] + props.size[None, :]
     k = contact_margin
     penetration = jnp.logaddexp(0.0, -(safe_dist - dist_min) / k) * k
