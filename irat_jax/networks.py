@@ -25,26 +25,45 @@ def ortho(gain):
     return nn.initializers.orthogonal(gain)
 
 
+def _sigmoid(x):
+    """The logistic function as ``(1 + tanh(x / 2)) / 2``: the same function, but XLA's CPU
+    tanh is several times cheaper than its logistic, and the GRU's gates bound its speed."""
+    return 0.5 + 0.5 * jnp.tanh(0.5 * x)
+
+
 class GRU(nn.Module):
-    """One GRU layer stepped over time with episode-start resets. Inputs ``[T, B, F]``."""
+    """One GRU layer (PyTorch's gate equations) stepped over time with episode-start resets.
+
+    Inputs ``x [T, B, F]``, ``start [T, B]``, ``h0 [B, H]``. The input projections of all steps
+    are one matmul outside the time loop; inside it only the fused ``[H, 3H]`` recurrent
+    matmul remains (the loop is what bounds speed on a CPU):
+
+        r = sigmoid(W_ir x + b_ir + W_hr h + b_hr),  z = sigmoid(W_iz x + b_iz + W_hz h + b_hz)
+        n = tanh(W_in x + b_in + r * (W_hn h + b_hn)),  h' = (1 - z) * n + z * h
+    """
 
     hidden: int
 
     @nn.compact
     def __call__(self, h0, x, start):
-        cell = nn.GRUCell(
-            self.hidden, kernel_init=ortho(1.0), recurrent_kernel_init=ortho(1.0),
-            bias_init=nn.initializers.zeros,
-        )
+        H = self.hidden
+        w_i = self.param("w_i", ortho(1.0), (x.shape[-1], 3 * H))
+        w_h = self.param("w_h", ortho(1.0), (H, 3 * H))
+        b_i = self.param("b_i", nn.initializers.zeros, (3 * H,))
+        b_h = self.param("b_h", nn.initializers.zeros, (3 * H,))
+        xi = x @ w_i + b_i  # [T, B, 3H]
 
-        def step(cell, h, inputs):
+        def step(h, inputs):
             xt, st = inputs
             h = jnp.where(st[:, None], 0.0, h)
-            h, y = cell(h, xt)
-            return h, y
+            hh = h @ w_h + b_h
+            rz = _sigmoid(xt[:, : 2 * H] + hh[:, : 2 * H])
+            r, z = rz[:, :H], rz[:, H:]
+            n = jnp.tanh(xt[:, 2 * H :] + r * hh[:, 2 * H :])
+            h = (1.0 - z) * n + z * h
+            return h, h
 
-        scan = nn.scan(step, variable_broadcast="params", split_rngs={"params": False})
-        return scan(cell, h0, (x, start))
+        return jax.lax.scan(step, h0, (xi, start))
 
 
 class Trunk(nn.Module):
