@@ -128,9 +128,16 @@ class Hyper:
     rs_weight: float  # RS: r_i + rs_weight * r_hat
     mc_weight_individual: float  # Multi-Critic advantage weights
     mc_weight_team: float
+    # IRAT's four parts as 0/1 switches, set from the method. Traced, so the IRAT ablations
+    # share one compiled program (and can be vmapped side by side).
+    icp: float = 1.0
+    tcp: float = 1.0
+    ikl: float = 1.0
+    tkl: float = 1.0
 
 
-HYPER_FIELDS = tuple(f.name for f in fields(Hyper))
+SWITCHES = ("icp", "tcp", "ikl", "tkl")
+HYPER_FIELDS = tuple(f.name for f in fields(Hyper) if f.name not in SWITCHES)
 
 # --------------------------------------------------------------------------------------
 # The configuration
@@ -244,7 +251,10 @@ class TrainConfig:
         return max(int(round(n)), 1)
 
     def hyper(self) -> Hyper:
-        return Hyper(**{name: float(getattr(self, name)) for name in HYPER_FIELDS})
+        """The traced scalars of this config (with the method's four switches)."""
+        m = self.method_spec
+        switches = {name: float(getattr(m, name)) for name in SWITCHES}
+        return Hyper(**{name: float(getattr(self, name)) for name in HYPER_FIELDS}, **switches)
 
     def replace(self, **changes) -> TrainConfig:
         check_fields(changes)

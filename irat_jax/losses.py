@@ -30,7 +30,8 @@ def irat_individual(logp_new, logp_old, logp_team_old, adv, eps, xi, sigma_clip=
     * per sample ``max(J_CLIP, J_IRAT)`` where ``sigma <= 1`` (eq. 3) and ``min(J_CLIP, J_IRAT)``
       where ``sigma > 1`` (eq. 4), the switch taken on the value of sigma (no gradient).
 
-    With ``use_icp=False`` (ablations KL, KLTCP) it is plain ``J_CLIP``.
+    With ``use_icp`` false (ablations KL, KLTCP) it is plain ``J_CLIP``; the switch may be a
+    traced 0/1 value.
     Returns ``(J, sigma, J_CLIP, J_IRAT)``.
     """
     chex.assert_equal_shape([logp_new, logp_old, logp_team_old, adv])
@@ -42,18 +43,19 @@ def irat_individual(logp_new, logp_old, logp_team_old, adv, eps, xi, sigma_clip=
     j_irat = jnp.clip(sigma, low, high) * adv
     s = jax.lax.stop_gradient(sigma)
     j = jnp.where(s <= 1.0, jnp.maximum(j_clip, j_irat), jnp.minimum(j_clip, j_irat))
-    return (j if use_icp else j_clip), sigma, j_clip, j_irat
+    return jnp.where(use_icp, j, j_clip), sigma, j_clip, j_irat
 
 
 def irat_team(logp_new, logp_behaviour_old, adv, zeta, use_tcp=True, floor=-50.0):
     """The team policy's importance-sampled objective, eq. 6-7 without the KL term.
 
     ``rho = pi_T(a) / pi_I,old(a)`` (eq. 6), then ``min(rho A, clip(rho, 1 - zeta, 1 + zeta) A)``;
-    with ``use_tcp=False`` (ablations KL, KLICP) the unclipped ``rho A``. Returns ``(J, rho)``.
+    with ``use_tcp`` false (ablations KL, KLICP) the unclipped ``rho A`` (the switch may be a
+    traced 0/1 value). Returns ``(J, rho)``.
     """
     chex.assert_equal_shape([logp_new, logp_behaviour_old, adv])
     rho = jnp.exp(logp_new - jnp.maximum(jax.lax.stop_gradient(logp_behaviour_old), floor))
-    j = ppo_clip(rho, adv, zeta) if use_tcp else rho * adv
+    j = jnp.where(use_tcp, ppo_clip(rho, adv, zeta), rho * adv)
     return j, rho
 
 

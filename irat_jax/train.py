@@ -82,10 +82,14 @@ class Transition:
 class Trainer:
     """Built by :func:`make_train`; its methods are pure and jit/vmap-able."""
 
-    def __init__(self, config: TrainConfig):
+    def __init__(self, config: TrainConfig, env=None, env_params=None):
         self.config = c = config
         self.method = m = config.method_spec
-        env, self.env_params = envs.make(c.scenario, action=c.action, **dict(c.env_overrides))
+        if env is None:
+            env, env_params = envs.make(c.scenario, action=c.action, **dict(c.env_overrides))
+        elif env_params is None:
+            env_params = env.default_params()
+        self.env_params = env_params
         self.env = envs.AutoReset(env)
         self.n_agents, self.obs_dim = env.n_agents, env.obs_dim
         self.discrete = env.discrete
@@ -128,7 +132,8 @@ class Trainer:
         return jnp.broadcast_to(x[..., None], x.shape + (self.n_agents,))
 
     def _apply_actors(self, actor_params, h, x, start):
-        """All actors on the same inputs: ``x [T, B, O]`` -> ``h [K, B, H]``, dist ``[K, T, B, A]``."""
+        """All actors on the same inputs: ``x [T, B, O]`` -> ``h [K, B, H]``,
+        dist ``[K, T, B, A]``."""
         return jax.vmap(self.actor.apply, in_axes=(0, 0, None, None))(actor_params, h, x, start)
 
     # ------------------------------------------------------------------ init
@@ -294,8 +299,9 @@ class Trainer:
                 head = critics[i]["params"]["head"]
                 critics[i] = {"params": {**critics[i]["params"],
                                          "head": adv_lib.popart_rescale(head, stats, new_stats)}}
+            value_old = adv_lib.normalize(new_stats, self._per_agent(raw, local), c.value_norm)
             out.append({
-                "value_old": adv_lib.normalize(new_stats, self._per_agent(raw, local), c.value_norm),
+                "value_old": value_old,
                 "target": adv_lib.normalize(new_stats, returns, c.value_norm),
                 "adv": adv_lib.standardise(advantage, 1.0),
             })
@@ -378,14 +384,14 @@ class Trainer:
             d_team_old, d_ind_old = pick(dist_old, 1), pick(dist_old, 0)
             j_i, sigma, j_clip, _ = losses.irat_individual(
                 logp[0], logp_old[0], logp_old[1], adv[0], hyper.clip_eps, coef.xi,
-                c.sigma_clip, m.icp, c.log_prob_floor,
+                c.sigma_clip, hyper.icp > 0.5, c.log_prob_floor,
             )
             kl_i = nets.kl(d_team_old, pick(dist, 0), self.discrete, c.kl_reduction)
-            ikl = coef.alpha * mean(kl_i) if m.ikl else zero
-            j_t, rho = losses.irat_team(logp[1], logp_old[0], adv[1], coef.zeta, m.tcp,
-                                        c.log_prob_floor)
+            ikl = hyper.ikl * coef.alpha * mean(kl_i)
+            j_t, rho = losses.irat_team(logp[1], logp_old[0], adv[1], coef.zeta,
+                                        hyper.tcp > 0.5, c.log_prob_floor)
             kl_t = nets.kl(d_ind_old, pick(dist, 1), self.discrete, c.kl_reduction)
-            tkl = coef.beta * mean(kl_t) if m.tkl else zero
+            tkl = hyper.tkl * coef.beta * mean(kl_t)
             out["pi_I"] = -mean(j_i) - coef.ent * mean(ent[0]) + ikl
             out["pi_T"] = -mean(j_t) - coef.ent * mean(ent[1]) + tkl
             low, high = ((0.0, coef.xi) if c.sigma_clip == "zero_to_xi"
@@ -589,6 +595,9 @@ class Trainer:
         return rs, {"train": train_m, "eval": eval_m}
 
 
-def make_train(config: TrainConfig) -> Trainer:
-    """Build the trainer for ``config``; ``trainer.train(key[, hyper])`` is the whole run."""
-    return Trainer(config)
+def make_train(config: TrainConfig, env=None, env_params=None) -> Trainer:
+    """Build the trainer for ``config``; ``trainer.train(key[, hyper])`` is the whole run.
+
+    ``env`` (an :class:`envs.MultiAgentEnv`, with ``env_params`` or its defaults) replaces the
+    registered scenario ``config.scenario``, e.g. a test-only or user-defined environment."""
+    return Trainer(config, env, env_params)
