@@ -11,12 +11,14 @@ from __future__ import annotations
 
 from envs.core import ACTION_TYPES, AutoReset, Done, MultiAgentEnv, Rewards, replace_params
 from envs.mpe import Attack, PredatorPrey, PredatorPreyPositive, Spread
+from envs.multiwalker import Multiwalker
 
 REGISTRY: dict[str, type[MultiAgentEnv]] = {
     "predator_prey": PredatorPrey,
     "predator_prey_positive": PredatorPreyPositive,
     "spread": Spread,
     "attack": Attack,
+    "multiwalker": Multiwalker,
 }
 
 

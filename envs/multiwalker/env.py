@@ -1,0 +1,512 @@
+"""Multiwalker (the paper's figure 2d) as a pure-JAX approximation of the IRAT authors' fork.
+
+Two bipedal walkers carry a long package to the right (SISL multiwalker, as modified in
+``irat_code/envs/sisl/walker/multi_walker.py``; facts in ``shared/reference/
+multiwalker-reference.md``). Every constant is a field of :class:`MultiwalkerParams` with the
+reference value (Box2D pixels divided by SCALE = 30).
+
+Actions: ``[n_walkers, 4]`` in ``[-1, 1]`` = (hip1, knee1, hip2, knee2). As in Box2D each joint
+motor is a velocity servo toward ``SPEED * sign(a)`` (hip 4, knee 6 rad/s) with its torque
+capped at ``80 * |a|``; it is solved inside the velocity solver, not applied as a torque.
+
+Observation of walker ``i``, 31 + 40 values (the fork's ``--one_hot`` layout, 71 dims):
+``[hull angle, 2 omega / FPS, 0.12 vx, 0.08 vy, hip1, hip1' / 4, knee1 + 1, knee1' / 6,
+lower-leg-1 ground contact, (same for leg 2), 10 lidar fractions, left neighbour (dx, dy),
+right neighbour (dx, dy), package (dx, dy) (all divided by the package length, zeros for a
+missing neighbour), package angle, one-hot id of size 40]``. Entries 24-29 get N(0, 1e-3)
+noise and entry 30 N(0, 1e-3), drawn from the step key. Lidar ray ``k`` leaves the hull origin
+in the world direction ``(sin(0.15 k), -cos(0.15 k))`` and, as in the fork, hits only the
+ground, so it is computed analytically against the flat ground. The critic's global state is
+the concatenation of the observations (the fork's ``share_obs``, 142 values).
+
+Rewards per step, split as in the fork (``reward_mech local``, ``--ir_use_pos``):
+``individual_i = delta(-5 |hull angle_i|) - 5 [walker i fell] + 5 delta(hull x_i)``;
+``team = (130 / 30) delta(package x) - 50 [package touched the ground or last walker x < 0]``.
+A fall (the hull touches the ground), a drop, or the last walker passing the finish line
+``(terrain_length - 10) * 14 / 30 = 18.67 m`` terminates the episode. The fork had no time
+limit; ``max_steps`` (default 500) truncates here, ``max_steps <= 0`` turns it off.
+
+How this differs from Box2D (the fork's physics), every known way:
+
+* Ground: flat at ``terrain_height``; the reference's gentle "grass" random walk (|dy| about
+  0.15 m over 50 terrain steps) is not modelled. There is no terrain end wall.
+* Solver: reduced coordinates per walker (joints cannot separate; Box2D's joints are soft
+  constraints that converge with 180 velocity / 60 position iterations). Velocity solve by
+  ``solver_iters`` projected Gauss-Seidel sweeps with warm starting; penetration and limit
+  violation are corrected by a Baumgarte velocity bias (Box2D corrects positions in a separate
+  position pass that adds no velocity). Contacts are speculative point contacts; Box2D's polygon
+  skin (0.01 m), linear slop and max-translation / max-rotation clamps are not modelled.
+* Contact geometry: legs touch the ground at the two bottom corners of each leg segment (upper
+  legs too, for kneeling); hulls touch the package at the hull's three top vertices against
+  the package's bottom face. Not modelled: package corners against a hull, contacts of a hull
+  with another walker's hull, and the physical response of a hull or the package on the ground
+  (these contacts are detected, within ``contact_tol``, and end the episode at once, as the
+  fork's ``terminate_on_fall`` does; walkers never touch each other in the fork except hull
+  to hull).
+* Joint limits: one unilateral row for the nearer limit; Box2D's limit state machine and
+  3x3 block solve are not reproduced. Motors are solved with the articulated effective mass.
+* Reset: walkers start with their feet on the ground and the hip/leg anchors joined (Box2D
+  starts the legs 0.53 m off their hip anchor and lets the joint pull them in); the package
+  starts ``leg_h`` above the hull origin, as in the reference. The reset's horizontal hull
+  push ``U(-5, 5) N`` is applied as the velocity change of one step on the hull mass alone.
+  The fork's extra zero-action step inside ``reset`` (which only synchronised its reward
+  trackers) is not taken, so step counts are one lower than the fork's.
+* Ground contact flags and fall / drop detection use a distance test (``contact_tol``)
+  after the step, instead of Box2D's BeginContact callbacks.
+* Lidar and observation as the fork; the one-hot id has the fork's 40 slots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from envs.core import Done, MultiAgentEnv, Rewards
+from envs.multiwalker import physics
+from envs.multiwalker.physics import PACKAGE_DOF, WALKER_DOF
+
+SCALE = 30.0
+_HULL_PX = [(-30, 9), (6, 9), (34, 1), (34, -8), (-30, -8)]
+HULL_POLY = tuple((x / SCALE, y / SCALE) for x, y in _HULL_PX)
+HULL_TOP = (0, 1, 2)  # vertices that can touch the package from below
+N_WALKERS = 2
+MAX_AGENTS = 40  # the fork's one-hot size
+N_LIDAR = 10
+N_FEET = 8  # bottom corners of 4 leg segments
+ROWS_PER_WALKER = 4 + 4 + 2 * N_FEET
+ROWS_PACKAGE = 2 * len(HULL_TOP)  # per walker
+LOWER_FEET = ((2, 3), (6, 7))  # foot points of lower leg 1 and lower leg 2
+
+_HULL_MASS1, _HULL_COM, _HULL_I1 = physics.polygon_mass(np.array(HULL_POLY), 1.0)
+
+
+@struct.dataclass
+class MultiwalkerParams:
+    # World and solver.
+    dt: float = 1.0 / 50.0
+    gravity: float = -10.0
+    solver_iters: int = struct.field(pytree_node=False, default=12)
+    baumgarte: float = 0.2
+    contact_tol: float = 0.02  # distance that counts as touching (Box2D skins: 2 x 0.01 m)
+    # Bodies (metres, kg / m^2); the hull polygon is the module constant HULL_POLY.
+    hull_density: float = 5.0
+    leg_w: float = 8.0 / SCALE
+    leg_h: float = 34.0 / SCALE
+    leg_down: float = -8.0 / SCALE
+    lower_leg_width_ratio: float = 0.8
+    leg_density: float = 1.0
+    package_length: float = 240.0 / SCALE * N_WALKERS / 1.75
+    package_height: float = 10.0 / SCALE
+    package_density: float = 1.0
+    # Friction (Box2D mixes sqrt(f1 f2)).
+    friction_ground: float = 2.5
+    friction_leg: float = 0.2
+    friction_hull: float = 0.1
+    friction_package: float = 0.5
+    # Joints and motors.
+    motor_torque: float = 80.0
+    speed_hip: float = 4.0
+    speed_knee: float = 6.0
+    hip_limits: tuple = (-0.8, 1.1)
+    knee_limits: tuple = (-1.6, -0.1)
+    # Layout.
+    terrain_height: float = 400.0 / SCALE / 4.0
+    terrain_step: float = 14.0 / SCALE
+    terrain_startpad: int = 20
+    terrain_length: int = int(200 * N_WALKERS / 8)
+    walker_spacing_steps: float = 10.0
+    initial_leg_angle: float = 0.05
+    initial_random: float = 5.0
+    # Observation.
+    fps: float = 50.0
+    viewport_w: float = 600.0 / SCALE
+    viewport_h: float = 400.0 / SCALE
+    lidar_range: float = 160.0 / SCALE
+    position_noise: float = 1e-3
+    angle_noise: float = 1e-3
+    # Rewards (IRAT's multiwalker_irat.sh) and the episode.
+    forward_reward: float = 1.0
+    package_reward_per_m: float = 130.0 / SCALE
+    fall_reward: float = -5.0
+    drop_reward: float = -50.0
+    hull_angle_coef: float = 5.0
+    position_reward: float = 5.0  # --ir_use_pos
+    max_steps: int = 500
+
+
+@struct.dataclass
+class MultiwalkerState:
+    q: jax.Array  # [N, 7] hull origin x, y, hull angle, hip1, knee1, hip2, knee2
+    qd: jax.Array  # [N, 7]
+    pkg: jax.Array  # [3] package centre x, y, angle
+    pkg_d: jax.Array  # [3]
+    lam: jax.Array  # [rows] impulses of the last step (warm start)
+    t: jax.Array
+
+
+def _chain(*parts):
+    """A point as a [5, 2] chain: ``parts`` are (segment, (x, y)) pairs."""
+    out = [[0.0, 0.0] for _ in range(physics.N_SEG)]
+    for s, v in parts:
+        out[s] = v
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Multiwalker(MultiAgentEnv):
+    name = "multiwalker"
+    n_agents = N_WALKERS
+    obs_dim = 31 + MAX_AGENTS
+    continuous_action_dim = 4
+    params_cls = MultiwalkerParams
+
+    def __post_init__(self):
+        if self.action_type != "continuous":
+            raise ValueError(
+                f"multiwalker has no {self.action_type!r} actions; valid choice: continuous"
+            )
+
+    @property
+    def n_rows(self) -> int:
+        return self.n_agents * (ROWS_PER_WALKER + ROWS_PACKAGE)
+
+    # -- geometry --------------------------------------------------------------------------
+    def _chains(self, p):
+        """Point chains of one walker: COMs [5], foot corners [8], hull vertices [5]."""
+        ld, lh, hw = p.leg_down, p.leg_h, p.leg_w / 2
+        lw = hw * p.lower_leg_width_ratio
+        hip = (0, (0.0, ld))
+        com = [_chain((0, tuple(_HULL_COM)))]
+        feet = []
+        for up, lo in ((1, 2), (3, 4)):
+            com.append(_chain(hip, (up, (0.0, -lh / 2))))
+            com.append(_chain(hip, (up, (0.0, -lh)), (lo, (0.0, -lh / 2))))
+            feet += [_chain(hip, (up, (sx * hw, -lh))) for sx in (-1.0, 1.0)]
+            feet += [_chain(hip, (up, (0.0, -lh)), (lo, (sx * lw, -lh))) for sx in (-1.0, 1.0)]
+        verts = [_chain((0, v)) for v in HULL_POLY]
+        arr = lambda x: jnp.asarray(jax.tree.map(jnp.asarray, x), jnp.float32)
+        return arr(com), arr(feet), arr(verts)
+
+    def _mass_props(self, p):
+        leg_area = p.leg_w * p.leg_h
+        m_up = p.leg_density * leg_area
+        m_lo = m_up * p.lower_leg_width_ratio
+        i_up = m_up * (p.leg_w**2 + p.leg_h**2) / 12.0
+        i_lo = m_lo * ((p.leg_w * p.lower_leg_width_ratio) ** 2 + p.leg_h**2) / 12.0
+        m_hull = p.hull_density * _HULL_MASS1
+        i_hull = p.hull_density * _HULL_I1
+        masses = jnp.stack([m_hull, m_up, m_lo, m_up, m_lo])
+        inertias = jnp.stack([i_hull, i_up, i_lo, i_up, i_lo])
+        m_pkg = p.package_density * p.package_length * p.package_height
+        i_pkg = m_pkg * (p.package_length**2 + p.package_height**2) / 12.0
+        return masses, inertias, m_pkg, i_pkg
+
+    def start_x(self, p):
+        x0 = p.terrain_step * p.terrain_startpad / 2.0
+        return x0 + jnp.arange(self.n_agents) * p.walker_spacing_steps * p.terrain_step
+
+    def finish_x(self, p):
+        return (p.terrain_length - 10) * p.terrain_step
+
+    # -- API -------------------------------------------------------------------------------
+    def reset(self, key, params):
+        p = params
+        k_push, k_obs = jax.random.split(key)
+        n = self.n_agents
+        a0 = p.initial_leg_angle
+        joints = jnp.array([-a0, 0.0, a0, 0.0])
+        q = jnp.concatenate([jnp.zeros(3), joints])
+        _, feet, _ = self._chains(p)
+        foot_pos, _, _ = physics.chain_kinematics(q, jnp.zeros(WALKER_DOF), feet)
+        y0 = p.terrain_height - jnp.min(foot_pos[:, 1])
+        xs = self.start_x(p)
+        q = jnp.tile(q, (n, 1)).at[:, 0].set(xs).at[:, 1].set(y0)
+        masses, _, _, _ = self._mass_props(p)
+        push = jax.random.uniform(k_push, (n,), minval=-1.0, maxval=1.0) * p.initial_random
+        qd = jnp.zeros((n, WALKER_DOF)).at[:, 0].set(push * p.dt / masses[0])
+        pkg = jnp.array([0.0, 0.0, 0.0]).at[0].set(jnp.mean(xs)).at[1].set(y0 + p.leg_h)
+        state = MultiwalkerState(
+            q=q,
+            qd=qd,
+            pkg=pkg,
+            pkg_d=jnp.zeros(PACKAGE_DOF),
+            lam=jnp.zeros(self.n_rows),
+            t=jnp.int32(0),
+        )
+        return self.observe(k_obs, state, p), state
+
+    def step(self, key, state, actions, params):
+        p = params
+        new = self.physics_step(state, actions, p)
+        ev = self.events(new, p)
+        shaping = lambda s: -p.hull_angle_coef * jnp.abs(s.q[:, 2])
+        individual = (
+            shaping(new)
+            - shaping(state)
+            + p.fall_reward * ev["fallen"]
+            + p.position_reward * (new.q[:, 0] - state.q[:, 0])
+        )
+        last_x = new.q[-1, 0]
+        dropped = ev["package_ground"] | (last_x < 0.0)
+        team = p.forward_reward * p.package_reward_per_m * (new.pkg[0] - state.pkg[0])
+        team = team + p.drop_reward * dropped
+        finished = last_x > self.finish_x(p)
+        terminated = dropped | jnp.any(ev["fallen"]) | finished
+        truncated = (p.max_steps > 0) & (new.t >= p.max_steps) & ~terminated
+        info = {"fallen": ev["fallen"], "dropped": dropped, "finished": finished}
+        obs = self.observe(key, new, p)
+        rewards = Rewards(individual=individual, team=team)
+        return obs, new, rewards, Done(terminated=terminated, truncated=truncated), info
+
+    # -- physics ---------------------------------------------------------------------------
+    def physics_step(self, state, actions, p) -> MultiwalkerState:
+        n = self.n_agents
+        dt = p.dt
+        com, feet, verts = self._chains(p)
+        top = verts[np.array(HULL_TOP)]
+        masses, inertias, m_pkg, i_pkg = self._mass_props(p)
+
+        def per_walker(q, qd):
+            mass, force = physics.walker_dynamics(q, qd, com, masses, inertias, p.gravity)
+            fpos, fjac, _ = physics.chain_kinematics(q, qd, feet)
+            tpos, tjac, _ = physics.chain_kinematics(q, qd, top)
+            return mass, force, fpos, fjac, tpos, tjac
+
+        mass, force, fpos, fjac, tpos, tjac = jax.vmap(per_walker)(state.q, state.qd)
+        minv = jnp.linalg.inv(mass)  # [N, 7, 7]
+        qd = state.qd + dt * jnp.einsum("nij,nj->ni", minv, force)
+        pkg_d = state.pkg_d + dt * jnp.array([0.0, p.gravity, 0.0])
+
+        # Walker rows: 4 motors, 4 limits, then (tangent, normal) for each foot point.
+        a = jnp.clip(actions.astype(jnp.float32), -1.0, 1.0)
+        speeds = jnp.array([p.speed_hip, p.speed_knee, p.speed_hip, p.speed_knee])
+        eye = jnp.eye(WALKER_DOF)[np.array(physics.JOINT_DOFS)]  # [4, 7]
+        motor_j = jnp.broadcast_to(eye, (n, 4, WALKER_DOF))
+        motor_t = speeds * jnp.sign(a)
+        motor_cap = p.motor_torque * jnp.abs(a) * dt
+
+        lims = jnp.array([p.hip_limits, p.knee_limits, p.hip_limits, p.knee_limits])
+        ang = state.q[:, 3:]
+        gap_lo, gap_hi = ang - lims[:, 0], lims[:, 1] - ang
+        use_lo = gap_lo < gap_hi
+        lim_sign = jnp.where(use_lo, 1.0, -1.0)
+        lim_j = motor_j * lim_sign[..., None]
+        lim_t = physics.unilateral_target(jnp.where(use_lo, gap_lo, gap_hi), dt, p.baumgarte)
+
+        foot_gap = fpos[..., 1] - p.terrain_height
+        foot_n_t = physics.unilateral_target(foot_gap, dt, p.baumgarte)
+        foot_j = jnp.stack([fjac[:, :, 0], fjac[:, :, 1]], axis=2)  # [N, 8, 2, 7]
+        foot_t = jnp.stack([jnp.zeros_like(foot_n_t), foot_n_t], axis=2)
+        mu_leg = jnp.sqrt(p.friction_leg * p.friction_ground)
+
+        inf = jnp.full((n, 4), jnp.inf)
+        zeros = jnp.zeros((n, 4))
+        w_j = jnp.concatenate([motor_j, lim_j, foot_j.reshape(n, 2 * N_FEET, WALKER_DOF)], 1)
+        w_t = jnp.concatenate([motor_t, lim_t, foot_t.reshape(n, 2 * N_FEET)], 1)
+        foot_hi = jnp.broadcast_to(jnp.array([0.0, jnp.inf]), (n, N_FEET, 2)).reshape(n, -1)
+        w_lo = jnp.concatenate([-motor_cap, zeros, jnp.zeros((n, 2 * N_FEET))], 1)
+        w_hi = jnp.concatenate([motor_cap, inf, foot_hi], 1)
+        foot_mu = jnp.broadcast_to(jnp.array([1.0, 0.0]), (n, N_FEET, 2)).reshape(n, -1)
+        w_mu = jnp.concatenate([jnp.zeros((n, 8)), mu_leg * foot_mu], 1)
+        n_dof = n * WALKER_DOF + PACKAGE_DOF
+        # Place each walker's rows in its own columns of the stacked velocity.
+        place = jnp.zeros((n, WALKER_DOF, n_dof))
+        for w in range(n):
+            place = place.at[w, :, w * WALKER_DOF : (w + 1) * WALKER_DOF].set(jnp.eye(7))
+        w_rows = jnp.einsum("nri,nid->nrd", w_j, place).reshape(n * ROWS_PER_WALKER, n_dof)
+
+        # Package rows: (tangent, normal) for each hull top vertex against the package bottom.
+        rel = tpos - state.pkg[:2]  # [N, 3, 2]
+        local = physics.rot(-state.pkg[2], rel)
+        half_h = p.package_height / 2
+        valid = (jnp.abs(local[..., 0]) <= p.package_length / 2) & (local[..., 1] < 0.0)
+        normal = physics.rot(state.pkg[2], jnp.array([0.0, -1.0]))
+        tangent = physics.rot(state.pkg[2], jnp.array([1.0, 0.0]))
+        pkg_gap = -local[..., 1] - half_h
+
+        def pkg_row(direction):
+            wpart = jnp.einsum("d,nkdi->nki", direction, tjac)  # [N, 3, 7]
+            wpart = jnp.einsum("nki,nid->nkd", wpart, place)
+            ppart = -jnp.stack(
+                [
+                    jnp.broadcast_to(direction[0], rel.shape[:2]),
+                    jnp.broadcast_to(direction[1], rel.shape[:2]),
+                    jnp.einsum("d,nkd->nk", direction, physics.perp(rel)),
+                ],
+                axis=-1,
+            )
+            return wpart.at[..., n * WALKER_DOF :].add(ppart)
+
+        pkg_j = jnp.stack([pkg_row(tangent), pkg_row(normal)], axis=2).reshape(-1, n_dof)
+        pkg_n_t = physics.unilateral_target(pkg_gap, dt, p.baumgarte)
+        pkg_t = jnp.stack([jnp.zeros_like(pkg_n_t), pkg_n_t], axis=-1).reshape(-1)
+        pkg_hi = jnp.stack([jnp.zeros_like(pkg_gap), jnp.where(valid, jnp.inf, 0.0)], -1)
+        mu_hp = jnp.sqrt(p.friction_hull * p.friction_package)
+        pkg_mu = jnp.stack([jnp.where(valid, mu_hp, 0.0), jnp.zeros_like(pkg_gap)], -1)
+
+        jac = jnp.concatenate([w_rows, pkg_j])
+        target = jnp.concatenate([w_t.reshape(-1), pkg_t])
+        lo = jnp.concatenate([w_lo.reshape(-1), jnp.zeros(pkg_t.shape)])
+        hi = jnp.concatenate([w_hi.reshape(-1), pkg_hi.reshape(-1)])
+        mu = jnp.concatenate([w_mu.reshape(-1), pkg_mu.reshape(-1)])
+
+        minv_full = jnp.zeros((n_dof, n_dof))
+        for w in range(n):
+            s = slice(w * WALKER_DOF, (w + 1) * WALKER_DOF)
+            minv_full = minv_full.at[s, s].set(minv[w])
+        pkg_inv = jnp.stack([1.0 / m_pkg, 1.0 / m_pkg, 1.0 / i_pkg])
+        minv_full = minv_full.at[n * WALKER_DOF :, n * WALKER_DOF :].set(jnp.diag(pkg_inv))
+        w_mat = minv_full @ jac.T
+
+        v = jnp.concatenate([qd.reshape(-1), pkg_d])
+        v, lam = physics.pgs_solve(
+            jac, w_mat, v, target, lo, hi, mu, self._friction_of(), state.lam, p.solver_iters
+        )
+        qd = v[: n * WALKER_DOF].reshape(n, WALKER_DOF)
+        pkg_d = v[n * WALKER_DOF :]
+        return state.replace(
+            q=state.q + dt * qd,
+            qd=qd,
+            pkg=state.pkg + dt * pkg_d,
+            pkg_d=pkg_d,
+            lam=lam,
+            t=state.t + 1,
+        )
+
+    def _friction_of(self) -> tuple[int, ...]:
+        """For each row, the index of the normal row bounding it (friction), else -1."""
+        out = []
+        for w in range(self.n_agents):
+            base = w * ROWS_PER_WALKER
+            out += [-1] * 8
+            for k in range(N_FEET):
+                out += [base + 8 + 2 * k + 1, -1]
+        base = self.n_agents * ROWS_PER_WALKER
+        for k in range(self.n_agents * len(HULL_TOP)):
+            out += [base + 2 * k + 1, -1]
+        return tuple(out)
+
+    # -- observation -----------------------------------------------------------------------
+    def geometry(self, state, p):
+        """World positions: foot corners ``[N, 8, 2]``, hull vertices ``[N, 5, 2]``, hull COM
+        velocity ``[N, 2]`` and package corners ``[4, 2]``."""
+        com, feet, verts = self._chains(p)
+
+        def per_walker(q, qd):
+            fpos, _, _ = physics.chain_kinematics(q, qd, feet)
+            vpos, _, _ = physics.chain_kinematics(q, qd, verts)
+            _, cjac, _ = physics.chain_kinematics(q, qd, com[:1])
+            return fpos, vpos, cjac[0] @ qd
+
+        fpos, vpos, vcom = jax.vmap(per_walker)(state.q, state.qd)
+        half = jnp.array([p.package_length / 2, p.package_height / 2])
+        signs = jnp.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+        corners = state.pkg[:2] + physics.rot(state.pkg[2], signs * half)
+        return fpos, vpos, vcom, corners
+
+    def events(self, state, p):
+        fpos, vpos, _, corners = self.geometry(state, p)
+        g, tol = p.terrain_height, p.contact_tol
+        lower = jnp.stack([fpos[:, list(ix), 1].min(axis=1) for ix in LOWER_FEET], axis=1)
+        return {
+            "leg_contact": lower - g < tol,  # [N, 2]
+            "fallen": vpos[..., 1].min(axis=1) - g < tol,
+            "package_ground": corners[:, 1].min() - g < tol,
+        }
+
+    def observe(self, key, state, p):
+        n = self.n_agents
+        _, _, vcom, _ = self.geometry(state, p)
+        ev = self.events(state, p)
+        q, qd = state.q, state.qd
+        contact = ev["leg_contact"].astype(jnp.float32)
+        legs = []
+        for j, (hip, knee) in enumerate(((3, 4), (5, 6))):
+            legs += [
+                q[:, hip],
+                qd[:, hip] / p.speed_hip,
+                q[:, knee] + 1.0,
+                qd[:, knee] / p.speed_knee,
+                contact[:, j],
+            ]
+        hull = [
+            q[:, 2],
+            2.0 * qd[:, 2] / p.fps,
+            0.3 * vcom[:, 0] * p.viewport_w / p.fps,
+            0.3 * vcom[:, 1] * p.viewport_h / p.fps,
+        ]
+        angles = 1.5 * jnp.arange(N_LIDAR) / 10.0
+        height = q[:, 1:2] - p.terrain_height
+        lidar = jnp.clip(height / (jnp.cos(angles) * p.lidar_range), 0.0, 1.0)
+
+        pos = q[:, :2]
+        lp = p.package_length
+        k_nb, k_pkg, k_ang = jax.random.split(key, 3)
+        left = jnp.concatenate([pos[:1], pos[:-1]]) - pos
+        right = jnp.concatenate([pos[1:], pos[-1:]]) - pos
+        has_left = (jnp.arange(n) > 0)[:, None]
+        has_right = (jnp.arange(n) < n - 1)[:, None]
+        nb_noise = p.position_noise * jax.random.normal(k_nb, (n, 4))
+        left = jnp.where(has_left, left / lp + nb_noise[:, :2], 0.0)
+        right = jnp.where(has_right, right / lp + nb_noise[:, 2:], 0.0)
+        pkg = (state.pkg[:2] - pos) / lp + p.position_noise * jax.random.normal(k_pkg, (n, 2))
+        pkg_ang = state.pkg[2] + p.angle_noise * jax.random.normal(k_ang, (n,))
+        one_hot = jnp.eye(n, MAX_AGENTS)
+        cols = jnp.stack(hull + legs, axis=1)
+        return jnp.concatenate(
+            [cols, lidar, left, right, pkg, pkg_ang[:, None], one_hot], axis=1
+        ).astype(jnp.float32)
+
+    # -- drawing ---------------------------------------------------------------------------
+    def draw(self, ax, state, params):
+        """Draw one frame (ground, hulls, legs, package) on a matplotlib Axes in metres and set
+        the axis limits around the scene. ``state`` is one unbatched state."""
+        from matplotlib.patches import Polygon
+
+        p = params
+        ld, lh, hw = p.leg_down, p.leg_h, p.leg_w / 2
+        lw = hw * p.lower_leg_width_ratio
+        hip = (0, (0.0, ld))
+
+        def box(seg, parents, half_w):
+            rows = []
+            for sx, sy in ((-1, 0.0), (1, 0.0), (1, -lh), (-1, -lh)):
+                rows.append(_chain(*parents, (seg, (sx * half_w, sy))))
+            return rows
+
+        chains = []
+        for up, lo in ((1, 2), (3, 4)):
+            chains += box(up, [hip], hw)
+            chains += box(lo, [hip, (up, (0.0, -lh))], lw)
+        chains += [_chain((0, v)) for v in HULL_POLY]
+        chains = jnp.asarray(chains, jnp.float32)
+        pts = jax.vmap(lambda q: physics.chain_kinematics(q, jnp.zeros_like(q), chains)[0])(
+            jnp.asarray(state.q)
+        )
+        pts = np.asarray(pts)
+        _, _, _, corners = self.geometry(state, p)
+        corners = np.asarray(corners)
+        xs = np.concatenate([pts[..., 0].ravel(), corners[:, 0]])
+        colors = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
+        g = float(p.terrain_height)
+        x_lo, x_hi = float(xs.min()) - 1.0, float(xs.max()) + 1.0
+        ax.fill_between([x_lo, x_hi], [g - 1.0, g - 1.0], [g, g], color="0.6", lw=0)
+        ax.plot([x_lo, x_hi], [g, g], color="0.3", lw=1)
+        for w in range(pts.shape[0]):
+            c = colors[w % len(colors)]
+            for leg in range(4):
+                shade = 0.6 if leg in (0, 1) else 1.0  # far leg lighter
+                ax.add_patch(
+                    Polygon(pts[w, 4 * leg : 4 * leg + 4], closed=True, fc=c, ec="k",
+                            lw=0.5, alpha=shade)
+                )
+            ax.add_patch(Polygon(pts[w, 16:], closed=True, fc=c, ec="k", lw=0.8))
+        ax.add_patch(Polygon(corners, closed=True, fc="saddlebrown", ec="k", lw=0.8))
+        ax.set_xlim(x_lo, x_hi)
+        ax.set_ylim(g - 1.0, g - 1.0 + (x_hi - x_lo) * 0.5)
+        ax.set_aspect("equal")
+        return ax
