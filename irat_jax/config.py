@@ -62,7 +62,7 @@ class Method:
         """Reward stream of each critic, in order."""
         if self.objective == "irat" or self.reward == "multi":
             return ("individual", "team")
-        return (self.reward,)
+        return ("reward",)  # one critic, its reward chosen by ``reward`` (traced, see Hyper)
 
 
 def _irat(icp, tcp, ikl, tkl, description):
@@ -134,9 +134,14 @@ class Hyper:
     tcp: float = 1.0
     ikl: float = 1.0
     tkl: float = 1.0
+    # The single-critic methods' reward as an index into SINGLE_REWARDS, also traced, so IR,
+    # TR, RS and Transfer share one compiled program.
+    reward_kind: float = 0.0
+    transfer_switch: float = 0.5  # fraction of the run after which Transfer uses r_hat
 
 
-SWITCHES = ("icp", "tcp", "ikl", "tkl")
+SWITCHES = ("icp", "tcp", "ikl", "tkl", "reward_kind", "transfer_switch")
+SINGLE_REWARDS = ("individual", "team", "shaped", "transfer")
 HYPER_FIELDS = tuple(f.name for f in fields(Hyper) if f.name not in SWITCHES)
 
 # --------------------------------------------------------------------------------------
@@ -253,7 +258,9 @@ class TrainConfig:
     def hyper(self) -> Hyper:
         """The traced scalars of this config (with the method's four switches)."""
         m = self.method_spec
-        switches = {name: float(getattr(m, name)) for name in SWITCHES}
+        switches = {name: float(getattr(m, name)) for name in SWITCHES[:4]}
+        kind = SINGLE_REWARDS.index(m.reward) if m.reward in SINGLE_REWARDS else 0
+        switches.update(reward_kind=float(kind), transfer_switch=float(self.transfer_switch))
         return Hyper(**{name: float(getattr(self, name)) for name in HYPER_FIELDS}, **switches)
 
     def replace(self, **changes) -> TrainConfig:

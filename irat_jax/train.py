@@ -253,18 +253,25 @@ class Trainer:
 
     # ------------------------------------------------------------------ targets
     def _reward_weights(self, stream, hyper, update):
-        """``(w_individual, w_team)`` of a reward stream at this update."""
+        """``(w_individual, w_team)`` of a reward stream at this update. The single critic of
+        IR/TR/RS/Transfer (stream ``"reward"``) reads ``hyper.reward_kind``: individual
+        ``(1, 0)``, team ``(0, 1)``, shaped ``(1, rs_weight)``, transfer ``(1, 0)`` until update
+        ``round(transfer_switch * n_updates)``, then ``(0, 1)``."""
         one, zero = jnp.float32(1.0), jnp.float32(0.0)
         if stream == "individual":
             return one, zero
         if stream == "team":
             return zero, one
-        if stream == "shaped":
-            return one, jnp.float32(hyper.rs_weight)
-        if stream == "transfer":
-            switched = update >= self.config.transfer_update
-            return jnp.where(switched, zero, one), jnp.where(switched, one, zero)
-        raise ValueError(f"unknown reward stream {stream!r}")
+        if stream != "reward":
+            raise ValueError(f"unknown reward stream {stream!r}")
+        kind = jnp.round(hyper.reward_kind).astype(jnp.int32)
+        switch = jnp.round(hyper.transfer_switch * self.config.n_updates)
+        transferred = update >= switch
+        w_i = jnp.select([kind == 1, kind == 3], [zero, jnp.where(transferred, zero, one)], one)
+        w_t = jnp.select([kind == 1, kind == 2, kind == 3],
+                         [one, jnp.float32(hyper.rs_weight), jnp.where(transferred, one, zero)],
+                         zero)
+        return w_i, w_t
 
     def _targets(self, rs: RunnerState, traj: Transition, hyper):
         """Per critic: normalised values and targets, standardised advantages ``[T, E, N]``;

@@ -1,0 +1,246 @@
+"""The trainer: determinism, vmap equivalence, metric layout, method switches, PopArt in the
+loop, every scenario and action type, and seeds sharded over (fake) devices."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from irat_jax import ABLATIONS, BASELINES, make_train, preset
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A tiny budget: 2 envs x 10 steps, 2 epochs, 4 updates, evaluations after updates 2 and 4.
+TINY = dict(n_envs=2, rollout_len=10, epochs=2, eval_every=2, total_steps=2 * 10 * 4,
+            eval_envs=2, eval_steps=10, chunk_len=5)
+
+
+def tiny(scenario="spread", action="continuous", method="irat", **kw):
+    return preset(scenario, action, method, **{**TINY, **kw})
+
+
+def leaves_equal(a, b):
+    return all(bool(jnp.array_equal(x, y)) for x, y in
+               zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
+@pytest.fixture(scope="module")
+def irat():
+    """(config, trainer, jitted train) of tiny continuous-Spread IRAT, compiled once."""
+    config = tiny()
+    trainer = make_train(config)
+    hyper = config.hyper()
+    jitted = jax.jit(trainer.train)
+    # always called with an explicit Hyper, so every test shares one compiled program
+    return config, trainer, lambda key, h=hyper: jitted(key, h)
+
+
+def test_same_key_bitwise_identical(irat):
+    _, _, train = irat
+    _, m1 = train(jax.random.key(3))
+    _, m2 = train(jax.random.key(3))
+    assert leaves_equal(m1, m2)
+    _, m3 = train(jax.random.key(4))
+    assert not leaves_equal(m1["train"], m3["train"])
+
+
+def test_vmap_equals_one_seed_at_a_time(irat):
+    _, trainer, train = irat
+    keys = jax.random.split(jax.random.key(7), 3)
+    _, batched = jax.jit(jax.vmap(trainer.train))(keys)
+    for i in range(3):
+        _, single = train(keys[i])
+        for (path, b), s in zip(jax.tree_util.tree_leaves_with_path(batched),
+                                jax.tree.leaves(single), strict=True):
+            # batched and unbatched matmuls may round differently in the last bits
+            np.testing.assert_allclose(b[i], s, rtol=1e-4, atol=1e-5,
+                                       err_msg=jax.tree_util.keystr(path))
+
+
+def test_metric_layout_and_values(irat):
+    config, _, train = irat
+    _, m = train(jax.random.key(0))
+    assert config.n_updates == 4 and config.n_evals == 2
+    for name in ("pi_I/surrogate", "pi_I/sigma", "pi_I/kl", "pi_I/entropy", "pi_I/ppo_clip_frac",
+                 "pi_I/icp_active_frac", "pi_T/surrogate", "pi_T/rho", "pi_T/kl",
+                 "pi_T/clip_frac", "value/individual", "value/team", "coef/xi", "coef/alpha",
+                 "coef/beta", "coef/ent", "train/team_return", "grad_norm/pi_T"):
+        assert m["train"][name].shape == (4,), name
+    for name in ("eval/team_return", "eval/team_return_individual_policy",
+                 "eval/exp_individual_reward", "eval/exp_individual_reward_individual_policy"):
+        assert m["eval"][name].shape == (3,), name
+    for leaf in jax.tree.leaves(m):
+        assert bool(jnp.all(jnp.isfinite(leaf)))
+    # the schedules in the metrics are the pure functions of the update index
+    xi = m["train"]["coef/xi"]
+    np.testing.assert_allclose(xi, 3.0 - 2.5 * np.arange(4) / 10_000, rtol=1e-6)
+    np.testing.assert_allclose(
+        m["eval"]["eval/exp_individual_reward"], np.exp(m["eval"]["eval/individual_reward"]),
+        rtol=1e-5)
+    # Spread's individual reward is minus a distance: never positive
+    assert bool(jnp.all(m["eval"]["eval/individual_reward"] <= 0))
+    # pi_T starts as a copy of pi_I: on the first epoch of update 0 sigma and rho are exactly 1,
+    # and the two policies' first evaluations coincide (same actions, common random numbers)
+    np.testing.assert_allclose(m["eval"]["eval/team_return"][0],
+                               m["eval"]["eval/team_return_individual_policy"][0])
+
+
+def test_ablation_switches_share_one_program(irat):
+    """Each IRAT ablation is the IRAT program with traced 0/1 switches; terms that are off
+    contribute exactly nothing."""
+    _, _, train = irat
+    key = jax.random.key(11)
+    for name in ABLATIONS:
+        hyper = tiny(method=name).hyper()
+        _, m = train(key, hyper)
+        t = m["train"]
+        method = tiny(method=name).method_spec
+        if not method.ikl:
+            assert bool(jnp.all(t["pi_I/kl_term"] == 0)), name
+        else:
+            np.testing.assert_allclose(t["pi_I/kl_term"], t["coef/alpha"] * t["pi_I/kl"],
+                                       rtol=1e-5, err_msg=name)
+        if not method.tkl:
+            assert bool(jnp.all(t["pi_T/kl_term"] == 0)), name
+        else:
+            np.testing.assert_allclose(t["pi_T/kl_term"], t["coef/beta"] * t["pi_T/kl"],
+                                       rtol=1e-5, err_msg=name)
+        if not method.icp:
+            assert bool(jnp.all(t["pi_I/icp_active_frac"] == 0)), name
+        if not method.tcp:
+            assert bool(jnp.all(t["pi_T/tcp_active_frac"] == 0)), name
+
+
+@pytest.fixture(scope="module")
+def single_critic():
+    """IR, TR, RS and Transfer are one program: the reward is chosen by a traced index."""
+    trainer = make_train(tiny("attack", "discrete", "ir"))
+    return jax.jit(trainer.train)
+
+
+@pytest.mark.parametrize("method", [m for m in BASELINES if m != "irat"])
+def test_baselines_run_and_use_their_rewards(method, single_critic):
+    config = tiny("attack", "discrete", method, transfer_switch=0.5, rs_weight=0.5)
+    if method in ("multi_critic", "pcgrad"):
+        _, m = jax.jit(make_train(config).train)(jax.random.key(0))
+    else:
+        _, m = single_critic(jax.random.key(0), config.hyper())
+    for path, leaf in jax.tree_util.tree_leaves_with_path(m):
+        assert bool(jnp.all(jnp.isfinite(leaf))), (method, jax.tree_util.keystr(path))
+    t = m["train"]
+    w_i, w_t = np.asarray(t["critic0/w_individual"]), np.asarray(t["critic0/w_team"])
+    expected = {
+        "ir": ([1, 1, 1, 1], [0, 0, 0, 0]),
+        "tr": ([0, 0, 0, 0], [1, 1, 1, 1]),
+        "rs": ([1, 1, 1, 1], [0.5, 0.5, 0.5, 0.5]),
+        "transfer": ([1, 1, 0, 0], [0, 0, 1, 1]),  # switch at update round(0.5 * 4) = 2
+        "multi_critic": ([1, 1, 1, 1], [0, 0, 0, 0]),
+        "pcgrad": ([1, 1, 1, 1], [0, 0, 0, 0]),
+    }[method]
+    np.testing.assert_allclose(w_i, expected[0], err_msg=method)
+    np.testing.assert_allclose(w_t, expected[1], err_msg=method)
+    if method in ("multi_critic", "pcgrad"):  # the second critic learns the team reward
+        np.testing.assert_allclose(t["critic1/w_team"], 1.0)
+        np.testing.assert_allclose(t["critic1/w_individual"], 0.0)
+    # one actor: the "team policy" evaluated is the only policy
+    np.testing.assert_allclose(m["eval"]["eval/team_return"],
+                               m["eval"]["eval/team_return_individual_policy"])
+    if method == "pcgrad":
+        assert bool(jnp.all((t["pcgrad/conflict"] >= 0) & (t["pcgrad/conflict"] <= 1)))
+
+
+def test_single_critic_methods_differ_only_in_reward(single_critic):
+    """Same key, same program: IR and TR start identically and part as their rewards do."""
+    key = jax.random.key(2)
+    _, ir = single_critic(key, tiny("attack", "discrete", "ir").hyper())
+    _, tr = single_critic(key, tiny("attack", "discrete", "tr").hyper())
+    np.testing.assert_array_equal(ir["eval"]["eval/team_return"][0],
+                                  tr["eval"]["eval/team_return"][0])
+    assert not np.allclose(ir["train"]["value/reward"], tr["train"]["value/reward"])
+
+
+@pytest.mark.parametrize(
+    "scenario, action, method, options",
+    [
+        ("spread", "discrete", "irat", {"chunk_len": 0, "value_norm": "running"}),
+        ("predator_prey", "continuous", "ir",
+         {"bootstrap_truncation": True, "activation": "relu", "log_std": "learned"}),
+        ("attack", "continuous", "irat", {"sigma_clip": "zero_to_xi", "kl_reduction": "mean",
+                                          "value_norm": "none", "n_minibatches": 2}),
+    ],
+)
+def test_every_scenario_action_and_option_runs(scenario, action, method, options):
+    config = tiny(scenario, action, method, **options)
+    _, m = jax.jit(make_train(config).train)(jax.random.key(1))
+    for path, leaf in jax.tree_util.tree_leaves_with_path(m):
+        assert bool(jnp.all(jnp.isfinite(leaf))), jax.tree_util.keystr(path)
+
+
+def test_popart_update_preserves_unnormalised_values(irat):
+    """After the statistics move, the rescaled head predicts the same raw values."""
+    _, trainer, _ = irat
+    rs = trainer.init(jax.random.key(0))
+    # the first update moves the fresh statistics (mean 0, std 0.1) to the first returns'
+    rs, traj, _ = jax.jit(trainer._rollout)(rs)
+    values = jax.jit(trainer._values)
+    _, _, raw_before = values(rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms)
+    rs2, _, _ = jax.jit(trainer._targets)(rs, traj, trainer.config.hyper())
+    moved = [abs(float(a.moments()[0] - b.moments()[0]))
+             for a, b in zip(rs.value_norms, rs2.value_norms, strict=True)]
+    assert min(moved) > 1e-2
+    _, _, raw_after = values(rs2.params, rs.critic_h, rs.obs, rs.start, rs2.value_norms)
+    for b, a in zip(raw_before, raw_after, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+
+
+def test_bad_config_errors_name_the_choices():
+    with pytest.raises(ValueError, match="valid methods: irat"):
+        preset("spread", method="nope")
+    with pytest.raises(ValueError, match="unknown config field.*'xi_stop'"):
+        preset("spread", xi_stop=1.0)
+    with pytest.raises(ValueError, match="valid scenarios"):
+        preset("nowhere")
+    with pytest.raises(ValueError, match="shorter than one evaluation interval"):
+        preset("spread", total_steps=10)
+    with pytest.raises(ValueError, match="xi_end must be >= 0"):
+        preset("spread", xi_end=-1.0)
+
+
+SHARDED = textwrap.dedent("""
+    import jax, jax.numpy as jnp, numpy as np
+    from irat_jax import make_train, preset
+    from irat_jax.parallel import train_many
+    assert jax.device_count() == 4, jax.devices()
+    config = preset("spread", **{tiny})
+    trainer = make_train(config)
+    keys = jax.random.split(jax.random.key(2), 4)
+    _, sharded = train_many(trainer, keys)
+    _, single = train_many(trainer, keys, devices=jax.devices()[:1])
+    leaf = sharded["eval"]["eval/team_return"]
+    assert len(leaf.sharding.device_set) == 4, leaf.sharding
+    for a, b in zip(jax.tree.leaves(sharded), jax.tree.leaves(single)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+    # a sweep point per seed: hyper leaves batched too (the same program)
+    hyper = jax.tree.map(lambda x: jnp.full((4,), x), config.hyper())
+    hyper = hyper.replace(lr=jnp.array([1e-4, 3e-4, 1e-3, 3e-3]))
+    _, swept = train_many(trainer, keys, hyper)
+    assert swept["train"]["pi_I/surrogate"].shape == (4, config.n_updates)
+    print("OK")
+""")
+
+
+def test_seeds_sharded_over_four_devices_match_one_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    code = SHARDED.replace("{tiny}", repr(TINY))
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=540)
+    assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]
