@@ -3,9 +3,9 @@
 Runs ``jit(lax.scan(vmap(AutoReset(env).step)))`` for ``--steps`` steps with uniform random
 actions drawn inside the scan, at each batch size; the observation and summed rewards are
 carried so nothing is dead code. One env-step is one joint step of one environment (both
-walkers). The first call's time is printed as the compile time (lowering, compiling and that
-first run); then the median of ``--repeats`` timed runs. Also reports whether the final
-observations of the batch are all finite.
+walkers). The compile time is tracing, lowering and XLA compilation of the whole rollout;
+after one untimed warm-up run, the median of ``--repeats`` timed runs is reported. Also
+reports whether the final observations of the batch are all finite.
 
     python benchmarks/bench_multiwalker.py --batches 1,512,4096 --steps 200 --repeats 3
 """
@@ -59,8 +59,8 @@ def measure(batch: int, steps: int, repeats: int, **overrides):
     fn, args = rollout_fn(batch, steps, **overrides)
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
-    out = jax.block_until_ready(compiled(*args))
     compile_s = time.perf_counter() - t0
+    out = jax.block_until_ready(compiled(*args))  # warm-up run
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()

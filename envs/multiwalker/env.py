@@ -81,6 +81,15 @@ ROWS_PER_WALKER = 4 + 4 + 2 * N_FEET
 ROWS_PACKAGE = 2 * len(HULL_TOP)  # per walker
 LOWER_FEET = ((2, 3), (6, 7))  # foot points of lower leg 1 and lower leg 2
 
+# Row layout of a walker: 4 motors, 4 limits, then (tangent, normal) per foot point; a
+# friction (tangent) row is bounded by the impulse of the normal row that follows it.
+WALKER_FRICTION_OF = tuple([-1] * 8 + [r for k in range(N_FEET) for r in (9 + 2 * k, -1)])
+
+
+def package_friction_of(n_walkers: int) -> tuple[int, ...]:
+    return tuple(r for k in range(n_walkers * len(HULL_TOP)) for r in (2 * k + 1, -1))
+
+
 _HULL_MASS1, _HULL_COM, _HULL_I1 = physics.polygon_mass(np.array(HULL_POLY), 1.0)
 
 
@@ -144,16 +153,46 @@ class MultiwalkerState:
     qd: jax.Array  # [N, 7]
     pkg: jax.Array  # [3] package centre x, y, angle
     pkg_d: jax.Array  # [3]
-    lam: jax.Array  # [rows] impulses of the last step (warm start)
+    lam_w: jax.Array  # [N, 24] impulses of the last step on walker rows (warm start)
+    lam_p: jax.Array  # [N * 6] impulses of the last step on hull-package rows
     t: jax.Array
 
 
+# Points on a walker are chains ``p + sum_s R(phi_s) c_s`` whose local vectors ``c_s`` are
+# linear in the geometry parameters g = (1, leg_down, leg_h, leg_w / 2, lower leg half width);
+# they are built once here as coefficient arrays [P, 5, 2, 5], and ``coef @ g`` gives chains.
+_G = np.eye(5)
+_ONE, _LD, _LH, _HW, _LW = _G
+_ZERO = np.zeros(5)
+
+
 def _chain(*parts):
-    """A point as a [5, 2] chain: ``parts`` are (segment, (x, y)) pairs."""
-    out = [[0.0, 0.0] for _ in range(physics.N_SEG)]
-    for s, v in parts:
-        out[s] = v
+    """A point as a [5, 2, 5] coefficient chain: ``parts`` are (segment, (x, y)) pairs."""
+    out = np.zeros((physics.N_SEG, 2, 5))
+    for seg, (x, y) in parts:
+        out[seg] = np.stack([x, y])
     return out
+
+
+def _build_chains():
+    hip = (0, (_ZERO, _LD))
+    com = [_chain((0, (_HULL_COM[0] * _ONE, _HULL_COM[1] * _ONE)))]
+    feet, boxes = [], []
+    for up, lo in ((1, 2), (3, 4)):
+        knee = (up, (_ZERO, -_LH))
+        com.append(_chain(hip, (up, (_ZERO, -_LH / 2))))
+        com.append(_chain(hip, knee, (lo, (_ZERO, -_LH / 2))))
+        feet += [_chain(hip, (up, (sx * _HW, -_LH))) for sx in (-1.0, 1.0)]
+        feet += [_chain(hip, knee, (lo, (sx * _LW, -_LH))) for sx in (-1.0, 1.0)]
+        corners = ((-1.0, 0.0), (1.0, 0.0), (1.0, -1.0), (-1.0, -1.0))
+        boxes += [_chain(hip, (up, (sx * _HW, sy * _LH))) for sx, sy in corners]
+        boxes += [_chain(hip, knee, (lo, (sx * _LW, sy * _LH))) for sx, sy in corners]
+    verts = [_chain((0, (x * _ONE, y * _ONE))) for x, y in HULL_POLY]
+    return {k: np.stack(v) for k, v in (("com", com), ("feet", feet), ("verts", verts),
+                                         ("boxes", boxes + verts))}
+
+
+_CHAINS = _build_chains()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,26 +209,13 @@ class Multiwalker(MultiAgentEnv):
                 f"multiwalker has no {self.action_type!r} actions; valid choice: continuous"
             )
 
-    @property
-    def n_rows(self) -> int:
-        return self.n_agents * (ROWS_PER_WALKER + ROWS_PACKAGE)
-
     # -- geometry --------------------------------------------------------------------------
-    def _chains(self, p):
-        """Point chains of one walker: COMs [5], foot corners [8], hull vertices [5]."""
-        ld, lh, hw = p.leg_down, p.leg_h, p.leg_w / 2
-        lw = hw * p.lower_leg_width_ratio
-        hip = (0, (0.0, ld))
-        com = [_chain((0, tuple(_HULL_COM)))]
-        feet = []
-        for up, lo in ((1, 2), (3, 4)):
-            com.append(_chain(hip, (up, (0.0, -lh / 2))))
-            com.append(_chain(hip, (up, (0.0, -lh)), (lo, (0.0, -lh / 2))))
-            feet += [_chain(hip, (up, (sx * hw, -lh))) for sx in (-1.0, 1.0)]
-            feet += [_chain(hip, (up, (0.0, -lh)), (lo, (sx * lw, -lh))) for sx in (-1.0, 1.0)]
-        verts = [_chain((0, v)) for v in HULL_POLY]
-        arr = lambda x: jnp.asarray(jax.tree.map(jnp.asarray, x), jnp.float32)
-        return arr(com), arr(feet), arr(verts)
+    def _chains(self, p, which=("com", "feet", "verts")):
+        """Point chains of one walker: COMs [5], foot corners [8], hull vertices [5] (and
+        "boxes": the 4 corners of each leg segment, then the hull polygon, for drawing)."""
+        hw = p.leg_w / 2
+        g = jnp.stack([1.0, p.leg_down, p.leg_h, hw, hw * p.lower_leg_width_ratio])
+        return tuple(jnp.asarray(_CHAINS[k], jnp.float32) @ g for k in which)
 
     def _mass_props(self, p):
         leg_area = p.leg_w * p.leg_h
@@ -234,7 +260,8 @@ class Multiwalker(MultiAgentEnv):
             qd=qd,
             pkg=pkg,
             pkg_d=jnp.zeros(PACKAGE_DOF),
-            lam=jnp.zeros(self.n_rows),
+            lam_w=jnp.zeros((n, ROWS_PER_WALKER)),
+            lam_p=jnp.zeros(n * ROWS_PACKAGE),
             t=jnp.int32(0),
         )
         return self.observe(k_obs, state, p), state
@@ -312,12 +339,15 @@ class Multiwalker(MultiAgentEnv):
         w_hi = jnp.concatenate([motor_cap, inf, foot_hi], 1)
         foot_mu = jnp.broadcast_to(jnp.array([1.0, 0.0]), (n, N_FEET, 2)).reshape(n, -1)
         w_mu = jnp.concatenate([jnp.zeros((n, 8)), mu_leg * foot_mu], 1)
-        n_dof = n * WALKER_DOF + PACKAGE_DOF
-        # Place each walker's rows in its own columns of the stacked velocity.
-        place = jnp.zeros((n, WALKER_DOF, n_dof))
-        for w in range(n):
-            place = place.at[w, :, w * WALKER_DOF : (w + 1) * WALKER_DOF].set(jnp.eye(7))
-        w_rows = jnp.einsum("nri,nid->nrd", w_j, place).reshape(n * ROWS_PER_WALKER, n_dof)
+        walker_rows = {
+            "jac": w_j,
+            "w": jnp.einsum("nij,nmj->nmi", minv, w_j),
+            "target": w_t,
+            "lo": w_lo,
+            "hi": w_hi,
+            "mu": w_mu,
+            "friction_of": WALKER_FRICTION_OF,
+        }
 
         # Package rows: (tangent, normal) for each hull top vertex against the package bottom.
         rel = tpos - state.pkg[:2]  # [N, 3, 2]
@@ -327,10 +357,11 @@ class Multiwalker(MultiAgentEnv):
         normal = physics.rot(state.pkg[2], jnp.array([0.0, -1.0]))
         tangent = physics.rot(state.pkg[2], jnp.array([1.0, 0.0]))
         pkg_gap = -local[..., 1] - half_h
+        own = jnp.eye(n)  # a package row acts on its own walker only
 
         def pkg_row(direction):
             wpart = jnp.einsum("d,nkdi->nki", direction, tjac)  # [N, 3, 7]
-            wpart = jnp.einsum("nki,nid->nkd", wpart, place)
+            wpart = jnp.einsum("nki,nw->nkwi", wpart, own)  # [N, 3, N, 7]
             ppart = -jnp.stack(
                 [
                     jnp.broadcast_to(direction[0], rel.shape[:2]),
@@ -339,56 +370,43 @@ class Multiwalker(MultiAgentEnv):
                 ],
                 axis=-1,
             )
-            return wpart.at[..., n * WALKER_DOF :].add(ppart)
+            return wpart, ppart
 
-        pkg_j = jnp.stack([pkg_row(tangent), pkg_row(normal)], axis=2).reshape(-1, n_dof)
-        pkg_n_t = physics.unilateral_target(pkg_gap, dt, p.baumgarte)
-        pkg_t = jnp.stack([jnp.zeros_like(pkg_n_t), pkg_n_t], axis=-1).reshape(-1)
-        pkg_hi = jnp.stack([jnp.zeros_like(pkg_gap), jnp.where(valid, jnp.inf, 0.0)], -1)
-        mu_hp = jnp.sqrt(p.friction_hull * p.friction_package)
-        pkg_mu = jnp.stack([jnp.where(valid, mu_hp, 0.0), jnp.zeros_like(pkg_gap)], -1)
-
-        jac = jnp.concatenate([w_rows, pkg_j])
-        target = jnp.concatenate([w_t.reshape(-1), pkg_t])
-        lo = jnp.concatenate([w_lo.reshape(-1), jnp.zeros(pkg_t.shape)])
-        hi = jnp.concatenate([w_hi.reshape(-1), pkg_hi.reshape(-1)])
-        mu = jnp.concatenate([w_mu.reshape(-1), pkg_mu.reshape(-1)])
-
-        minv_full = jnp.zeros((n_dof, n_dof))
-        for w in range(n):
-            s = slice(w * WALKER_DOF, (w + 1) * WALKER_DOF)
-            minv_full = minv_full.at[s, s].set(minv[w])
+        (tw, tp), (nw, np_) = pkg_row(tangent), pkg_row(normal)
+        m_p = n * ROWS_PACKAGE
+        jac_w = jnp.stack([tw, nw], axis=2).reshape(m_p, n, WALKER_DOF)
+        jac_p = jnp.stack([tp, np_], axis=2).reshape(m_p, PACKAGE_DOF)
         pkg_inv = jnp.stack([1.0 / m_pkg, 1.0 / m_pkg, 1.0 / i_pkg])
-        minv_full = minv_full.at[n * WALKER_DOF :, n * WALKER_DOF :].set(jnp.diag(pkg_inv))
-        w_mat = minv_full @ jac.T
+        pkg_n_t = physics.unilateral_target(pkg_gap, dt, p.baumgarte)
+        mu_hp = jnp.sqrt(p.friction_hull * p.friction_package)
+        package_rows = {
+            "jac_w": jac_w,
+            "w_w": jnp.einsum("nij,mnj->mni", minv, jac_w),
+            "jac_p": jac_p,
+            "w_p": jac_p * pkg_inv,
+            "target": jnp.stack([jnp.zeros_like(pkg_n_t), pkg_n_t], axis=-1).reshape(-1),
+            "lo": jnp.zeros(m_p),
+            "hi": jnp.stack(
+                [jnp.zeros_like(pkg_gap), jnp.where(valid, jnp.inf, 0.0)], -1
+            ).reshape(-1),
+            "mu": jnp.stack(
+                [jnp.where(valid, mu_hp, 0.0), jnp.zeros_like(pkg_gap)], -1
+            ).reshape(-1),
+            "friction_of": package_friction_of(n),
+        }
 
-        v = jnp.concatenate([qd.reshape(-1), pkg_d])
-        v, lam = physics.pgs_solve(
-            jac, w_mat, v, target, lo, hi, mu, self._friction_of(), state.lam, p.solver_iters
+        qd, pkg_d, lam_w, lam_p = physics.pgs_solve(
+            walker_rows, package_rows, qd, pkg_d, state.lam_w, state.lam_p, p.solver_iters
         )
-        qd = v[: n * WALKER_DOF].reshape(n, WALKER_DOF)
-        pkg_d = v[n * WALKER_DOF :]
         return state.replace(
             q=state.q + dt * qd,
             qd=qd,
             pkg=state.pkg + dt * pkg_d,
             pkg_d=pkg_d,
-            lam=lam,
+            lam_w=lam_w,
+            lam_p=lam_p,
             t=state.t + 1,
         )
-
-    def _friction_of(self) -> tuple[int, ...]:
-        """For each row, the index of the normal row bounding it (friction), else -1."""
-        out = []
-        for w in range(self.n_agents):
-            base = w * ROWS_PER_WALKER
-            out += [-1] * 8
-            for k in range(N_FEET):
-                out += [base + 8 + 2 * k + 1, -1]
-        base = self.n_agents * ROWS_PER_WALKER
-        for k in range(self.n_agents * len(HULL_TOP)):
-            out += [base + 2 * k + 1, -1]
-        return tuple(out)
 
     # -- observation -----------------------------------------------------------------------
     def geometry(self, state, p):
@@ -468,22 +486,7 @@ class Multiwalker(MultiAgentEnv):
         from matplotlib.patches import Polygon
 
         p = params
-        ld, lh, hw = p.leg_down, p.leg_h, p.leg_w / 2
-        lw = hw * p.lower_leg_width_ratio
-        hip = (0, (0.0, ld))
-
-        def box(seg, parents, half_w):
-            rows = []
-            for sx, sy in ((-1, 0.0), (1, 0.0), (1, -lh), (-1, -lh)):
-                rows.append(_chain(*parents, (seg, (sx * half_w, sy))))
-            return rows
-
-        chains = []
-        for up, lo in ((1, 2), (3, 4)):
-            chains += box(up, [hip], hw)
-            chains += box(lo, [hip, (up, (0.0, -lh))], lw)
-        chains += [_chain((0, v)) for v in HULL_POLY]
-        chains = jnp.asarray(chains, jnp.float32)
+        (chains,) = self._chains(p, ("boxes",))
         pts = jax.vmap(lambda q: physics.chain_kinematics(q, jnp.zeros_like(q), chains)[0])(
             jnp.asarray(state.q)
         )

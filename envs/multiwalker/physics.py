@@ -105,46 +105,79 @@ def walker_dynamics(q, qd, com_chains, masses, inertias, gravity):
     return mass, force
 
 
-def pgs_solve(jac, w, v, target, lo, hi, mu, friction_of, lam0, iters: int):
-    """Projected Gauss-Seidel over accumulated impulses, one row after another.
-
-    Row ``i`` wants ``jac[i] @ v == target[i]`` with its impulse ``lam[i]`` kept in
-    ``[lo[i], hi[i]]``; a friction row (``friction_of[i] >= 0``, static) is instead kept in
-    ``+-mu[i] * lam[friction_of[i]]``. ``w = M^-1 jac^T`` ``[n, m]``. ``lam0`` warm-starts the
-    impulses (clamped to the current bounds and applied to ``v`` first). Returns the new
-    velocity and impulses.
-    """
-    m = jac.shape[0]
-    diag = jnp.sum(jac * w.T, axis=1)
-    inv_d = jnp.where(diag > 1e-9, 1.0 / jnp.maximum(diag, 1e-9), 0.0)
-
-    lam0 = jnp.clip(lam0, lo, hi)
+def _clamp(lam, lo, hi, mu, friction_of):
+    """Clamp impulses ``lam [..., m]`` to their bounds (friction rows: ``+-mu lam_normal``)."""
+    lam = jnp.clip(lam, lo, hi)
     normal_idx = np.array([max(f, 0) for f in friction_of])
     is_fric = np.array([f >= 0 for f in friction_of])
-    bound = mu * lam0[normal_idx]
-    lam0 = jnp.where(is_fric, jnp.clip(lam0, -bound, bound), lam0)
-    v = v + w @ lam0
+    bound = mu * lam[..., normal_idx]
+    return jnp.where(is_fric, jnp.clip(lam, -bound, bound), lam)
 
-    rows_j = [jac[i] for i in range(m)]
-    rows_w = [w[:, i] for i in range(m)]
+
+def pgs_solve(walker_rows, package_rows, v_w, v_p, lam_w, lam_p, iters: int):
+    """Projected Gauss-Seidel over accumulated impulses ("sequential impulses").
+
+    Two groups of rows, each a dict with ``target [..., m]``, ``lo``, ``hi``, ``mu`` and a static
+    ``friction_of`` tuple (index of the normal row whose impulse bounds a friction row, else -1):
+
+    * ``walker_rows``: rows on one walker's own velocity, ``jac`` ``[N, m, 7]`` and
+      ``w = M^-1 jac^T`` ``[N, m, 7]``. Row ``r`` of every walker is solved at once: walkers
+      share no degree of freedom, so this is exactly sequential.
+    * ``package_rows``: rows coupling a walker and the package, ``jac_w``/``w_w`` ``[m, N, 7]``
+      and ``jac_p``/``w_p`` ``[m, 3]``, solved one after another.
+
+    Row ``i`` wants ``jac[i] . v == target[i]`` with its impulse kept in bounds. ``lam_w``
+    ``[N, m]`` and ``lam_p`` ``[m]`` warm-start the impulses (clamped, then applied to ``v``).
+    """
+    wr, pr = walker_rows, package_rows
+    lam_w = _clamp(lam_w, wr["lo"], wr["hi"], wr["mu"], wr["friction_of"])
+    lam_p = _clamp(lam_p, pr["lo"], pr["hi"], pr["mu"], pr["friction_of"])
+    v_w = v_w + jnp.einsum("nmi,nm->ni", wr["w"], lam_w) + jnp.einsum(
+        "mni,m->ni", pr["w_w"], lam_p
+    )
+    v_p = v_p + pr["w_p"].T @ lam_p
+
+    def inv(d):
+        return jnp.where(d > 1e-9, 1.0 / jnp.maximum(d, 1e-9), 0.0)
+
+    inv_w = inv(jnp.sum(wr["jac"] * wr["w"], axis=-1))  # [N, m]
+    inv_p = inv(
+        jnp.einsum("mni,mni->m", pr["jac_w"], pr["w_w"]) + jnp.sum(pr["jac_p"] * pr["w_p"], -1)
+    )
+    n_w, n_p = wr["target"].shape[-1], pr["target"].shape[-1]
 
     def sweep(_, carry):
-        v, lam = carry
-        lam = list(lam)
-        for i in range(m):
-            new = lam[i] + (target[i] - jnp.sum(rows_j[i] * v)) * inv_d[i]
-            f = friction_of[i]
+        v_w, v_p, lam_w, lam_p = carry
+        lam_w, lam_p = list(lam_w), list(lam_p)
+        for i in range(n_w):
+            jv = jnp.sum(wr["jac"][:, i] * v_w, axis=-1)
+            new = lam_w[i] + (wr["target"][:, i] - jv) * inv_w[:, i]
+            f = wr["friction_of"][i]
             if f >= 0:
-                b = mu[i] * lam[f]
+                b = wr["mu"][:, i] * lam_w[f]
                 new = jnp.clip(new, -b, b)
             else:
-                new = jnp.clip(new, lo[i], hi[i])
-            v = v + rows_w[i] * (new - lam[i])
-            lam[i] = new
-        return v, tuple(lam)
+                new = jnp.clip(new, wr["lo"][:, i], wr["hi"][:, i])
+            v_w = v_w + wr["w"][:, i] * (new - lam_w[i])[:, None]
+            lam_w[i] = new
+        for i in range(n_p):
+            jv = jnp.sum(pr["jac_w"][i] * v_w) + jnp.sum(pr["jac_p"][i] * v_p)
+            new = lam_p[i] + (pr["target"][i] - jv) * inv_p[i]
+            f = pr["friction_of"][i]
+            if f >= 0:
+                b = pr["mu"][i] * lam_p[f]
+                new = jnp.clip(new, -b, b)
+            else:
+                new = jnp.clip(new, pr["lo"][i], pr["hi"][i])
+            d = new - lam_p[i]
+            v_w = v_w + pr["w_w"][i] * d
+            v_p = v_p + pr["w_p"][i] * d
+            lam_p[i] = new
+        return v_w, v_p, tuple(lam_w), tuple(lam_p)
 
-    v, lam = jax.lax.fori_loop(0, iters, sweep, (v, tuple(lam0[i] for i in range(m))))
-    return v, jnp.stack(lam)
+    init = (v_w, v_p, tuple(lam_w[:, i] for i in range(n_w)), tuple(lam_p[i] for i in range(n_p)))
+    v_w, v_p, lam_w, lam_p = jax.lax.fori_loop(0, iters, sweep, init)
+    return v_w, v_p, jnp.stack(lam_w, axis=-1), jnp.stack(lam_p)
 
 
 def unilateral_target(gap, dt, baumgarte):
