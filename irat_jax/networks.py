@@ -31,12 +31,94 @@ def _sigmoid(x):
     return 0.5 + 0.5 * jnp.tanh(0.5 * x)
 
 
+def _split3(a):
+    """``[..., 3H]`` -> three ``[..., H]`` arrays (r, z, n)."""
+    H = a.shape[-1] // 3
+    return a[..., :H], a[..., H : 2 * H], a[..., 2 * H :]
+
+
+def _gru_forward(w_h, b_h, xs, start, h0):
+    """The GRU time loop. ``xs`` = the input projections ``(x_r, x_z, x_n)``, each ``[T, B, H]``.
+
+    Every gate has its own arrays and its own ``[H, H]`` recurrent matmul: XLA's CPU loop
+    fusions run several times slower when they read column slices of one ``[B, 3H]`` array,
+    and inside the loop those fusions, not the matmuls, bound the speed."""
+    wr, wz, wn = _split3(w_h)
+    br, bz, bn = _split3(b_h)
+
+    def step(h, inputs):
+        xr, xz, xn, st = inputs
+        h = jnp.where(st[:, None], 0.0, h)
+        r = _sigmoid(xr + (h @ wr + br))
+        z = _sigmoid(xz + (h @ wz + bz))
+        n = jnp.tanh(xn + r * (h @ wn + bn))
+        h = (1.0 - z) * n + z * h
+        return h, h
+
+    return jax.lax.scan(step, h0, (*xs, start))
+
+
+@jax.custom_vjp
+def gru_scan(w_h, b_h, xs, start, h0):
+    """``h_T, y [T, B, H]`` of the GRU recurrence (see :class:`GRU`) over the input projections
+    ``xs = (x_r, x_z, x_n)`` with episode-start resets.
+
+    Its gradient (:func:`_gru_bwd`) is hand-written: the gates of every step are recomputed
+    from the outputs outside any loop (a few matmuls over all ``T * B`` rows), which leaves a
+    backward time loop that is linear in the state's gradient: per step one add, three
+    products, three ``[H, H]`` matmuls. The weight gradients are again matmuls over all steps."""
+    return _gru_forward(w_h, b_h, xs, start, h0)
+
+
+def _gru_fwd(w_h, b_h, xs, start, h0):
+    wr, wz, wn = _split3(w_h)
+    br, bz, bn = _split3(b_h)
+
+    def step(h, inputs):
+        xr, xz, xn, st = inputs
+        hp = jnp.where(st[:, None], 0.0, h)
+        hn = hp @ wn + bn
+        r = _sigmoid(xr + (hp @ wr + br))
+        z = _sigmoid(xz + (hp @ wz + bz))
+        n = jnp.tanh(xn + r * hn)
+        h = (1.0 - z) * n + z * hp
+        c_n = (1.0 - z) * (1.0 - n * n)
+        return h, (h, hp, c_n * hn * (r * (1.0 - r)), (hp - n) * (z * (1.0 - z)), c_n, c_n * r, z)
+
+    h, (ys, *res) = jax.lax.scan(step, h0, (*xs, start))
+    return (h, ys), (w_h, start, res)
+
+
+def _gru_bwd(saved, cotangents):
+    w_h, start, (hp, c_r, c_z, c_n, c_hn, z) = saved
+    g_h, g_ys = cotangents
+    wr, wz, wn = _split3(w_h)
+    wr_t, wz_t, wn_t = wr.T, wz.T, wn.T
+
+    def step(dh, inputs):
+        dy, cr, cz, chn, zt, st = inputs
+        g = dh + dy
+        dh_prev = g * zt + (g * cr) @ wr_t + (g * cz) @ wz_t + (g * chn) @ wn_t
+        return jnp.where(st[:, None], 0.0, dh_prev), g
+
+    dh0, g = jax.lax.scan(step, g_h, (g_ys, c_r, c_z, c_hn, z, start), reverse=True)
+    da_r, da_z, da_n, d_hn = g * c_r, g * c_z, g * c_n, g * c_hn
+    dw = lambda d: jnp.einsum("tbh,tbg->hg", hp, d)
+    db = lambda d: jnp.sum(d, axis=(0, 1))
+    dw_h = jnp.concatenate([dw(da_r), dw(da_z), dw(d_hn)], axis=1)
+    db_h = jnp.concatenate([db(da_r), db(da_z), db(d_hn)])
+    return dw_h, db_h, (da_r, da_z, da_n), None, dh0
+
+
+gru_scan.defvjp(_gru_fwd, _gru_bwd)
+
+
 class GRU(nn.Module):
     """One GRU layer (PyTorch's gate equations) stepped over time with episode-start resets.
 
     Inputs ``x [T, B, F]``, ``start [T, B]``, ``h0 [B, H]``. The input projections of all steps
-    are one matmul outside the time loop; inside it only the fused ``[H, 3H]`` recurrent
-    matmul remains (the loop is what bounds speed on a CPU):
+    are one matmul outside the time loop; inside it only the recurrent matmuls remain (the loop
+    is what bounds speed on a CPU):
 
         r = sigmoid(W_ir x + b_ir + W_hr h + b_hr),  z = sigmoid(W_iz x + b_iz + W_hz h + b_hz)
         n = tanh(W_in x + b_in + r * (W_hn h + b_hn)),  h' = (1 - z) * n + z * h
@@ -51,19 +133,27 @@ class GRU(nn.Module):
         w_h = self.param("w_h", ortho(1.0), (H, 3 * H))
         b_i = self.param("b_i", nn.initializers.zeros, (3 * H,))
         b_h = self.param("b_h", nn.initializers.zeros, (3 * H,))
-        xi = x @ w_i + b_i  # [T, B, 3H]
+        # One matmul per gate: three separate [T, B, H] arrays for the time loop.
+        xs = tuple(x @ w + b for w, b in zip(_split3(w_i), _split3(b_i), strict=True))
+        return gru_scan(w_h, b_h, xs, start, h0)
 
-        def step(h, inputs):
-            xt, st = inputs
-            h = jnp.where(st[:, None], 0.0, h)
-            hh = h @ w_h + b_h
-            rz = _sigmoid(xt[:, : 2 * H] + hh[:, : 2 * H])
-            r, z = rz[:, :H], rz[:, H:]
-            n = jnp.tanh(xt[:, 2 * H :] + r * hh[:, 2 * H :])
-            h = (1.0 - z) * n + z * h
-            return h, h
 
-        return jax.lax.scan(step, h0, (xi, start))
+def gru_reference(w_h, b_h, xi, start, h0):
+    """The plain recurrence on ``xi [T, B, 3H]`` (one fused ``[H, 3H]`` matmul, JAX's own
+    gradient): what :func:`gru_scan` must equal."""
+    H = w_h.shape[0]
+
+    def step(h, inputs):
+        xt, st = inputs
+        h = jnp.where(st[:, None], 0.0, h)
+        hh = h @ w_h + b_h
+        rz = _sigmoid(xt[:, : 2 * H] + hh[:, : 2 * H])
+        r, z = rz[:, :H], rz[:, H:]
+        n = jnp.tanh(xt[:, 2 * H :] + r * hh[:, 2 * H :])
+        h = (1.0 - z) * n + z * h
+        return h, h
+
+    return jax.lax.scan(step, h0, (xi, start))
 
 
 class Trunk(nn.Module):

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import chex
 import jax
 import jax.numpy as jnp
 import optax
@@ -136,6 +137,26 @@ class Trainer:
         dist ``[K, T, B, A]``."""
         return jax.vmap(self.actor.apply, in_axes=(0, 0, None, None))(actor_params, h, x, start)
 
+    def _apply_critics(self, critic_params, inputs):
+        """Every critic on its ``(h0, x, start)``: lists of final states and values. The critics
+        that read the global state share their input, so they are stacked and applied with one
+        ``vmap`` (one time loop instead of one per critic), like the actors."""
+        n = len(critic_params)
+        hs, vs = [None] * n, [None] * n
+        shared = [i for i, local in enumerate(self.critic_local) if not local]
+        if len(shared) > 1:
+            stack = lambda *x: jnp.stack(x)
+            h, v = jax.vmap(self.critic.apply, in_axes=(0, 0, None, None))(
+                jax.tree.map(stack, *(critic_params[i] for i in shared)),
+                jnp.stack([inputs[i][0] for i in shared]), *inputs[shared[0]][1:],
+            )
+            for j, i in enumerate(shared):
+                hs[i], vs[i] = h[j], v[j]
+        for i in range(n):
+            if vs[i] is None:
+                hs[i], vs[i] = self.critic.apply(critic_params[i], *inputs[i])
+        return hs, vs
+
     # ------------------------------------------------------------------ init
     def init(self, key, hyper: Hyper | None = None) -> RunnerState:
         c = self.config
@@ -181,15 +202,13 @@ class Trainer:
     # ------------------------------------------------------------------ rollout
     def _values(self, params, critic_h, obs, start, norms):
         """One critic step for every critic: new hidden states, normalised and raw values."""
-        hs, vs, raw = [], [], []
-        for i, local in enumerate(self.critic_local):
-            h, v = self.critic.apply(
-                params.critics[i], critic_h[i],
-                self._critic_input(obs, local)[None], self._critic_start(start, local)[None],
-            )
-            hs.append(h)
-            vs.append(v[0])
-            raw.append(adv_lib.denormalize(norms[i], v[0], self.config.value_norm))
+        hs, vs = self._apply_critics(params.critics, [
+            (critic_h[i], self._critic_input(obs, local)[None],
+             self._critic_start(start, local)[None])
+            for i, local in enumerate(self.critic_local)
+        ])
+        vs = [v[0] for v in vs]
+        raw = [adv_lib.denormalize(norms[i], v, self.config.value_norm) for i, v in enumerate(vs)]
         return tuple(hs), tuple(vs), tuple(raw)
 
     def _rollout(self, rs: RunnerState):
@@ -341,7 +360,7 @@ class Trainer:
         E, N, K = c.n_envs, self.n_agents, self.K
         rows = lambda x: x.reshape(x.shape[:1] + (E, N) + x.shape[2:])  # [T, E*N, ...]
         actor_last = lambda x: rows(jnp.moveaxis(x, 1, 2))  # [T, K, E*N, ...] -> [T, E, N, K, ...]
-        act_h = self._chunk_starts(jnp.moveaxis(traj.actor_h, 1, 0))  # [K, C, E*N, H]
+        act_h = jnp.moveaxis(self._chunk_starts(traj.actor_h), 1, 0)  # [K, C, E*N, H]
         seq = {
             "obs": self._chunk(traj.obs),
             "start": self._chunk(traj.start, True),
@@ -352,6 +371,8 @@ class Trainer:
             "targets": [{k: self._chunk(v) for k, v in t.items()} for t in targets],
             "actor_h": act_h.reshape((K, -1, N, c.hidden)),
         }
+        n_seq = seq["valid"].shape[1]
+        chex.assert_shape(seq["actor_h"], (K, n_seq, N, c.hidden))
         critic_h = tuple(
             self._chunk_starts(h).reshape((-1, N, c.hidden) if lc else (-1, c.hidden))
             for h, lc in zip(traj.critic_h, self.critic_local, strict=True)
@@ -432,12 +453,16 @@ class Trainer:
                          "pi_T/entropy"):
                 metrics[name] = zero
 
+        critic_in = [
+            (mb["critic_h"][i].reshape(-1, c.hidden),
+             mb["obs"].reshape(L, S * N, -1) if local else mb["obs"].reshape(L, S, -1),
+             start_rows if local else mb["start"])
+            for i, local in enumerate(self.critic_local)
+        ]
+        _, critic_values = self._apply_critics(params.critics, critic_in)
         for i, (stream, local) in enumerate(zip(self.streams, self.critic_local, strict=True)):
             t = mb["targets"][i]
-            inp = mb["obs"].reshape(L, S, -1) if not local else mb["obs"].reshape(L, S * N, -1)
-            h0 = mb["critic_h"][i].reshape(-1, c.hidden)
-            st = mb["start"] if not local else start_rows
-            _, v = self.critic.apply(params.critics[i], h0, inp, st)
+            v = critic_values[i]
             v = v[..., None] if not local else v.reshape(L, S, N)
             v = jnp.broadcast_to(v, (L, S, N))
             vl = mean(losses.clipped_value_loss(v, t["value_old"], t["target"], hyper.value_clip,

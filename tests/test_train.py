@@ -201,6 +201,26 @@ def test_popart_update_preserves_unnormalised_values(irat):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
 
 
+def test_training_chunks_start_from_the_rollout_hidden_states(irat):
+    """Each training sequence (chunk c of env e) starts from the hidden state every actor had
+    at step c * L of the rollout, for every agent (a regression test: the chunk starts were
+    once taken along the actor axis)."""
+    config, trainer, _ = irat
+    rs = trainer.init(jax.random.key(0))
+    rs, traj, _ = jax.jit(trainer._rollout)(rs)
+    rs, targets, _ = jax.jit(trainer._targets)(rs, traj, config.hyper())
+    # make the stored hidden states distinct per actor, step and row
+    traj = traj.replace(actor_h=jax.random.normal(jax.random.key(1), traj.actor_h.shape))
+    seq, _ = trainer._batch(traj, targets)
+    E, N, L = config.n_envs, trainer.n_agents, config.chunk
+    h = np.asarray(traj.actor_h)  # [T, K, E*N, H]
+    got = np.asarray(seq["actor_h"])  # [K, C*E, N, H]
+    for c in range(config.rollout_len // L):
+        for e in range(E):
+            for k in range(trainer.K):
+                np.testing.assert_array_equal(got[k, c * E + e], h[c * L, k, e * N:(e + 1) * N])
+
+
 def test_bad_config_errors_name_the_choices():
     with pytest.raises(ValueError, match="valid methods: irat"):
         preset("spread", method="nope")

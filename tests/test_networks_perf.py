@@ -1,0 +1,128 @@
+"""The hand-written GRU gradient (``networks.gru_scan``'s custom VJP) and the stacked critics
+against JAX's own gradient of the plain implementations."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from irat_jax import make_train, preset
+from irat_jax import networks as nets
+
+T, B, H = 7, 5, 8
+
+
+def _inputs(seed, reset_rate=0.3):
+    ks = jax.random.split(jax.random.key(seed), 7)
+    return dict(
+        w_h=jax.random.normal(ks[0], (H, 3 * H)) * 0.5,
+        b_h=jax.random.normal(ks[1], (3 * H,)) * 0.2,
+        xi=jax.random.normal(ks[2], (T, B, 3 * H)),
+        h0=jax.random.normal(ks[3], (B, H)),
+        start=jax.random.bernoulli(ks[4], reset_rate, (T, B)),
+        w_y=jax.random.normal(ks[5], (T, B, H)),
+        w_last=jax.random.normal(ks[6], (B, H)),
+    )
+
+
+def _loss(gru, d):
+    def f(w_h, b_h, xi, h0):
+        h, y = gru(w_h, b_h, xi, d["start"], h0)
+        return jnp.sum(y * d["w_y"]) + jnp.sum(jnp.tanh(h) * d["w_last"])
+
+    return f
+
+
+_custom = lambda w_h, b_h, xi, start, h0: nets.gru_scan(w_h, b_h, nets._split3(xi), start, h0)
+
+
+@pytest.mark.parametrize("seed,reset_rate", [(0, 0.0), (1, 0.3), (2, 1.0)])
+@pytest.mark.parametrize("jit", [False, True])
+def test_gru_custom_vjp_matches_autodiff(seed, reset_rate, jit):
+    d = _inputs(seed, reset_rate)
+    args = (d["w_h"], d["b_h"], d["xi"], d["h0"])
+    grad = lambda f: jax.grad(f, argnums=(0, 1, 2, 3))
+    g_ref = grad(_loss(nets.gru_reference, d))
+    g_new = grad(_loss(_custom, d))
+    if jit:
+        g_ref, g_new = jax.jit(g_ref), jax.jit(g_new)
+    for a, b in zip(g_ref(*args), g_new(*args), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+
+
+def test_gru_forward_matches_reference():
+    d = _inputs(3)
+    h_ref, y_ref = nets.gru_reference(d["w_h"], d["b_h"], d["xi"], d["start"], d["h0"])
+    h_new, y_new = _custom(d["w_h"], d["b_h"], d["xi"], d["start"], d["h0"])
+    np.testing.assert_allclose(y_new, y_ref, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(h_new, h_ref, rtol=1e-5, atol=1e-6)
+
+
+def test_gru_custom_vjp_under_vmap():
+    """The actors apply the GRU under ``vmap`` over stacked parameters."""
+    ds = [_inputs(s) for s in (4, 5)]
+    stack = lambda k: jnp.stack([d[k] for d in ds])
+    d0 = ds[0]
+
+    def total(gru):
+        def f(w_h, b_h, xi, h0):
+            h, y = jax.vmap(gru, in_axes=(0, 0, 0, None, 0))(w_h, b_h, xi, d0["start"], h0)
+            return jnp.sum(y * d0["w_y"]) + jnp.sum(h**2)
+
+        return jax.grad(f, argnums=(0, 1, 2, 3))(*(stack(k) for k in ("w_h", "b_h", "xi", "h0")))
+
+    for a, b in zip(total(nets.gru_reference), total(_custom), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+
+
+def test_gru_module_matches_reference():
+    """The flax module (three input matmuls) gives the reference outputs and gradients."""
+    gru = nets.GRU(H)
+    d = _inputs(6)
+    x = jax.random.normal(jax.random.key(7), (T, B, 6))
+    params = gru.init(jax.random.key(8), d["h0"], x, d["start"])
+    # non-zero biases so that every gradient path is exercised
+    params = jax.tree.map(lambda p: p + 0.1, params)
+
+    def ref(p):
+        q = p["params"]
+        h, y = nets.gru_reference(q["w_h"], q["b_h"], x @ q["w_i"] + q["b_i"], d["start"], d["h0"])
+        return jnp.sum(y * d["w_y"]) + jnp.sum(h**2)
+
+    def new(p):
+        h, y = gru.apply(p, d["h0"], x, d["start"])
+        return jnp.sum(y * d["w_y"]) + jnp.sum(h**2)
+
+    np.testing.assert_allclose(new(params), ref(params), rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(jax.grad(ref)(params)), jax.tree.leaves(jax.grad(new)(params)),
+                    strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+
+
+def test_stacked_critics_match_separate():
+    """IRAT's two global-state critics applied as one vmap equal two separate applies."""
+    config = preset("predator_prey", "continuous", "irat", n_envs=2, rollout_len=6, chunk_len=3,
+                    eval_every=1, total_steps=12)
+    tr = make_train(config)
+    rs = tr.init(jax.random.key(0))
+    # make the two critics differ
+    critics = (rs.params.critics[0],
+               jax.tree.map(lambda p: p * 1.1 + 0.01, rs.params.critics[1]))
+    n = tr.n_agents * tr.obs_dim
+    x = jax.random.normal(jax.random.key(1), (4, 3, n))
+    start = jnp.zeros((4, 3), bool).at[0].set(True).at[2, 1].set(True)
+    h0 = [jax.random.normal(jax.random.key(2 + i), (3, config.hidden)) for i in range(2)]
+    assert tr.critic_local == (False, False)
+
+    def stacked(c):
+        hs, vs = tr._apply_critics(c, [(h0[i], x, start) for i in range(2)])
+        return sum(jnp.sum(v**2) + jnp.sum(h) for h, v in zip(hs, vs, strict=True))
+
+    def separate(c):
+        out = [tr.critic.apply(c[i], h0[i], x, start) for i in range(2)]
+        return sum(jnp.sum(v**2) + jnp.sum(h) for h, v in out)
+
+    np.testing.assert_allclose(stacked(critics), separate(critics), rtol=1e-6)
+    for a, b in zip(jax.tree.leaves(jax.grad(separate)(critics)),
+                    jax.tree.leaves(jax.grad(stacked)(critics)), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
