@@ -1,4 +1,82 @@
-"""Command line entry point (trainer not landed yet)."""
+"""Train one method on one scenario, many seeds in one program, and write a run folder.
+
+    python -m experiments.run --scenario attack --seeds 4
+    python -m experiments.run --scenario spread --method tr --steps 200000 --set lr=1e-3
+    python -m experiments.run --resume runs/attack-irat-continuous-20261214-170000
+
+The folder holds config.json, metrics.csv (one row per seed per evaluation), summary.json
+(final and best values, mean and 95% CI across seeds, wall time, env-steps/s), curves.png
+(the paper's figure-2 layout) and orbax checkpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from experiments import common
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.run", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    common.add_common_args(ap)
+    ap.add_argument("--method", default="irat",
+                    help=f"one of: {', '.join(common.METHODS)} (default: %(default)s)")
+    ap.add_argument("--out", default=None,
+                    help="run folder (default: runs/SCENARIO-METHOD-ACTION-TIMESTAMP)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    ap.add_argument("--resume", default=None, metavar="DIR",
+                    help="continue the interrupted run in DIR (its own config is used)")
+    args = ap.parse_args(argv)
+    try:
+        if args.resume:
+            out = Path(args.resume)
+            if not (out / "config.json").exists():
+                raise common.UsageError(f"--resume {args.resume!r}: no config.json there")
+            saved = json.loads((out / "config.json").read_text())
+            fields = saved["config"]
+            fields["env_overrides"] = tuple(tuple(x) for x in fields.get("env_overrides", ()))
+            config = common.TrainConfig(**fields)
+            seeds = saved["seeds"]
+            n_seeds, base = len(seeds), seeds[0]
+        else:
+            common.check_seeds(args.seeds)
+            config = common.build_config(args.scenario, args.method, args.action, args.steps,
+                                         args.eval_every, args.variant,
+                                         common.parse_sets(args.set))
+            n_seeds, base = args.seeds, args.seed
+            out = Path(args.out) if args.out else Path("runs") / (
+                f"{config.scenario}-{config.method}-{config.action}-"
+                f"{time.strftime('%Y%m%d-%H%M%S')}")
+            common.prepare_out(out, args.overwrite)
+    except common.UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+    echo = (lambda *a: None) if args.quiet else print
+    echo(f"{config.scenario} ({config.action}), {config.method}: {n_seeds} seed(s) x "
+         f"{config.n_updates * config.steps_per_update:,} env steps, {config.n_evals} "
+         f"evaluations -> {out}")
+    try:
+        summary = common.run(config, n_seeds, base, out, resume=bool(args.resume),
+                             quiet=args.quiet, checkpoint_every=args.checkpoint_every,
+                             echo=echo)
+    except common.UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except common.NonFiniteError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    m = summary["metrics"]["eval/team_return"]
+    echo(f"final team return {m['final_mean']:.3f} +- {m['final_ci95']:.3f} (95% CI), "
+         f"{summary['env_steps_per_s']:,.0f} env-steps/s, {summary['wall_time_s']:.1f}s; "
+         f"results in {out}")
+    return 0
+
 
 if __name__ == "__main__":
-    print("not yet: the trainer is being built")
+    sys.exit(main())

@@ -72,6 +72,26 @@ class ParticleEnv(MultiAgentEnv):
         """``(rewards, terminated, state, info)`` after the physics step."""
         raise NotImplementedError
 
+    # -- drawing ---------------------------------------------------------------------------
+    def draw(self, ax, state, params):
+        """Draw one frame on a matplotlib Axes, every entity a disc of its true radius:
+        learning agents blue, scripted agents (preys) red, landmarks grey."""
+        from matplotlib.patches import Circle
+
+        size = jax.device_get(self.entity_props(params).size)
+        pos = jax.device_get(state.pos)
+        for i, (xy, r) in enumerate(zip(pos, size, strict=True)):
+            if i < self.n_agents:
+                colour = "tab:blue"
+            elif i < self.n_agents + self.n_scripted:
+                colour = "tab:red"
+            else:
+                colour = "0.6"
+            ax.add_patch(Circle(tuple(xy), float(r), color=colour, alpha=0.85))
+        ax.set_xlim(-1.6, 1.6)
+        ax.set_ylim(-1.6, 1.6)
+        ax.set_aspect("equal")
+
     # -- API -------------------------------------------------------------------------------
     def reset(self, key, params):
         state = self.init_state(key, params)

@@ -1,0 +1,97 @@
+"""Run several methods on one scenario (each with its seeds vmapped in one program) and draw
+them on one figure.
+
+    python -m experiments.compare --scenario attack --methods irat,ir,tr,rs,transfer,multi_critic,pcgrad --seeds 4
+    python -m experiments.compare --scenario spread --methods ablations --steps 100000
+
+Writes OUT/<method>/ (a run folder each), OUT/curves.png and OUT/summary.md.
+"""  # noqa: E501
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments import common
+from irat_jax.config import ABLATIONS, BASELINES, METHODS
+
+GROUPS = {"all": tuple(METHODS), "baselines": BASELINES, "ablations": ABLATIONS}
+
+
+def parse_methods(text: str) -> list[str]:
+    if text in GROUPS:
+        return list(GROUPS[text])
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    for m in methods:
+        if m not in METHODS:
+            raise common.UsageError(f"unknown method {m!r}; valid methods: "
+                                    f"{', '.join(METHODS)} or a group: {', '.join(GROUPS)}")
+    if not methods:
+        raise common.UsageError("--methods is empty")
+    return methods
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.compare", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    common.add_common_args(ap)
+    ap.add_argument("--methods", default="baselines",
+                    help="comma-separated methods, or all | baselines | ablations "
+                         "(default: %(default)s)")
+    ap.add_argument("--out", default=None,
+                    help="folder (default: runs/compare-SCENARIO-ACTION-TIMESTAMP)")
+    ap.add_argument("--overwrite", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        common.check_seeds(args.seeds)
+        methods = parse_methods(args.methods)
+        sets = common.parse_sets(args.set)
+        configs = {m: common.build_config(args.scenario, m, args.action, args.steps,
+                                          args.eval_every, args.variant, sets)
+                   for m in methods}
+        out = Path(args.out) if args.out else Path("runs") / (
+            f"compare-{args.scenario}-{args.action}-{time.strftime('%Y%m%d-%H%M%S')}")
+        common.prepare_out(out, args.overwrite)
+    except common.UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    echo = (lambda *a: None) if args.quiet else print
+    curves, lines = {}, ["| method | final team return (95% CI) | final exp individual reward |",
+                         "|---|---|---|"]
+    for m, config in configs.items():
+        echo(f"== {m}")
+        run_dir = out / m
+        run_dir.mkdir()
+        try:
+            summary = common.run(config, args.seeds, args.seed, run_dir, quiet=args.quiet,
+                                 checkpoint_every=args.checkpoint_every, label=m, echo=echo)
+        except common.NonFiniteError as e:
+            print(f"error: {m}: {e}", file=sys.stderr)
+            return 1
+        import csv
+
+        rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+        n_e = config.n_evals + 1
+        team = np.array([float(r["eval/team_return"]) for r in rows]).reshape(args.seeds, n_e)
+        ind = np.array([float(r["eval/exp_individual_reward"]) for r in rows]).reshape(
+            args.seeds, n_e)
+        x = np.arange(n_e) * config.eval_every * config.steps_per_update
+        curves[m] = (x, team, ind)
+        t = summary["metrics"]["eval/team_return"]
+        i = summary["metrics"]["eval/exp_individual_reward"]
+        lines.append(f"| {m} | {t['final_mean']:.3f} +- {t['final_ci95']:.3f} | "
+                     f"{i['final_mean']:.3f} +- {i['final_ci95']:.3f} |")
+    common.plot_curves(out / "curves.png", curves, f"{args.scenario} ({args.action})")
+    common.atomic_write(out / "summary.md", "\n".join(
+        [f"# {args.scenario} ({args.action}), {args.seeds} seeds, {args.steps} steps", ""]
+        + lines) + "\n")
+    echo(f"results in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
