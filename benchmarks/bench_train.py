@@ -13,11 +13,17 @@ argument + output bytes of the compiled program, and the process's peak RSS so f
 
     python benchmarks/bench_train.py --seeds 1,4,16 --updates 25 --repeats 3
     python benchmarks/bench_train.py --method ir --scenario spread
+    python benchmarks/bench_train.py --host-devices 2   # seeds sharded over 2 CPU devices
+
+With ``--host-devices K`` XLA is given K host devices and the seeds are sharded over them
+(as ``experiments.run`` does by default on a CPU, one device per core); "vs serial" still
+compares with one seed on one device, measured in the same process.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import resource
 import statistics
@@ -25,11 +31,25 @@ import sys
 import time
 from pathlib import Path
 
-import jax
+
+def _host_devices_from_argv():
+    """``--host-devices K`` must reach XLA before JAX is imported."""
+    for i, a in enumerate(sys.argv):
+        if a == "--host-devices" and i + 1 < len(sys.argv):
+            n = sys.argv[i + 1]
+            os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                       + f" --xla_force_host_platform_device_count={n}")
+
+
+_host_devices_from_argv()
+
+import jax  # noqa: E402
+from jax.sharding import NamedSharding, PartitionSpec  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from irat_jax import make_train, preset  # noqa: E402
+from irat_jax.parallel import seed_mesh, usable_devices  # noqa: E402
 
 
 def _mib(n):
@@ -44,6 +64,8 @@ def main(argv=None):
     ap.add_argument("--seeds", default="1,4,16", help="comma-separated seed counts")
     ap.add_argument("--updates", type=int, default=25, help="updates per timed run")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--host-devices", type=int, default=1,
+                    help="CPU devices to shard the seeds over (default: %(default)s)")
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                     help="config overrides, e.g. chunk_len=0 epochs=5")
     args = ap.parse_args(argv)
@@ -59,7 +81,7 @@ def main(argv=None):
     steps_per_run = args.updates * config.steps_per_update
 
     print(f"jax {jax.__version__}, backend {jax.default_backend()}, {jax.device_count()} "
-          f"device(s), {platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores")
+          f"device(s), {platform.machine()}, {len(os.sched_getaffinity(0))} cores")
     print(f"{args.scenario}/{args.action}/{args.method}: {config.n_envs} envs x "
           f"{config.rollout_len} steps, {config.epochs} epochs, {config.n_minibatches} "
           f"minibatch(es), chunk {config.chunk}, hidden {config.hidden}; "
@@ -73,8 +95,11 @@ def main(argv=None):
     one_seed_s = None
     for n in [int(s) for s in args.seeds.split(",")]:
         keys = jax.random.split(jax.random.key(0), n)
-        state = jax.jit(jax.vmap(lambda k: trainer.init(k, hyper)))(keys)
-        block = jax.jit(jax.vmap(lambda s: trainer.run(s, hyper, 1)[0]))
+        sh = NamedSharding(seed_mesh(usable_devices(n)), PartitionSpec("seeds"))
+        state = jax.jit(jax.vmap(lambda k: trainer.init(k, hyper)), out_shardings=sh)(
+            jax.device_put(keys, sh))
+        block = jax.jit(jax.vmap(lambda s: trainer.run(s, hyper, 1)[0]), in_shardings=sh,
+                        out_shardings=sh)
         t0 = time.perf_counter()
         compiled = block.lower(state).compile()
         state = jax.block_until_ready(compiled(state))

@@ -24,11 +24,13 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding, PartitionSpec
 
 import envs
 from irat_jax import config as cfg
 from irat_jax import make_train
 from irat_jax.config import CONFIG_FIELDS, METHODS, TrainConfig, preset
+from irat_jax.parallel import seed_mesh, usable_devices
 
 DEFAULT_STEPS = 50_000  # a small default budget; the paper's runs are 2M-10M steps
 
@@ -321,13 +323,18 @@ def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=
     seeds = [base_seed + i for i in range(n_seeds)]
     keys = jnp.stack([jax.random.key(s) for s in seeds])
 
-    init = jax.jit(jax.vmap(lambda k: trainer.initial_eval(trainer.init(k, hyper))))
+    # seeds sharded over the devices (CPU: one host device per core, see experiments/__init__)
+    devices = usable_devices(n_seeds)
+    sharding = NamedSharding(seed_mesh(devices), PartitionSpec("seeds"))
+    init = jax.jit(jax.vmap(lambda k: trainer.initial_eval(trainer.init(k, hyper))),
+                   in_shardings=sharding, out_shardings=sharding)
     block_fn = jax.vmap(lambda s: trainer.run(s, hyper, 1))
-    block = jax.jit(block_fn)
-    state, eval0 = init(keys)
+    block = jax.jit(block_fn, in_shardings=sharding, out_shardings=sharding)
+    state, eval0 = init(jax.device_put(keys, sharding))
     t_compile = time.perf_counter()
     block = block.lower(state).compile()
-    echo(f"compiled in {time.perf_counter() - t_compile:.1f}s")
+    echo(f"compiled in {time.perf_counter() - t_compile:.1f}s; {n_seeds} seed(s) on "
+         f"{len(devices)} {jax.default_backend()} device(s)")
     evals = {k: np.asarray(v)[:, None] for k, v in eval0.items()}
     train = None
     start_block = 0
@@ -343,13 +350,15 @@ def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=
         train_t = {k: np.zeros((n_seeds, n_done * config.eval_every), np.float32)
                    for k in t_shape}
         state, evals, train, start_block = load_checkpoint(ckpt, state, evals_t, train_t)
+        state = jax.device_put(state, sharding)
         evals = {k: np.asarray(v) for k, v in evals.items()}
         train = {k: np.asarray(v) for k, v in train.items()}
         echo(f"resuming {out} from evaluation block {start_block}/{config.n_evals}")
     else:
         atomic_write(out / "config.json", json.dumps(
             {"config": asdict(config), "seeds": seeds, "label": label,
-             "versions": versions()}, indent=2, default=str))
+             "devices": [str(d) for d in devices], "versions": versions()},
+            indent=2, default=str))
 
     progress = Progress(config.n_updates, config.steps_per_update, n_seeds, quiet)
     t0 = time.perf_counter()
