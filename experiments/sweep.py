@@ -1,0 +1,84 @@
+"""Grid sweeps for notebooks: a whole grid x seeds as one vmapped (and sharded) program.
+
+    from experiments.sweep import sweep
+    df = sweep("spread", "irat", grid={"alpha_end": [0.5, 1.0, 2.0]}, seeds=4, steps=100_000)
+    df.groupby(["alpha_end", "env_steps"]).team_return.mean().unstack(0).plot()
+
+Grid keys are the traced scalars of :class:`irat_jax.config.Hyper` (learning rate, clip
+ranges, schedule endpoints, reward weights, ...), which is what lets every point share one
+compiled program. ``"method"`` is also accepted for methods that share a program: the IRAT
+family (irat and its ablations) or the single-critic baselines (ir, tr, rs, transfer).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from irat_jax import make_train
+from irat_jax.config import HYPER_FIELDS, preset
+from irat_jax.parallel import train_many
+
+FAMILIES = ({"irat", "kl", "klicp", "kltcp", "cp", "iklcp", "tklcp"},
+            {"ir", "tr", "rs", "transfer"})
+
+
+def _check_grid(grid: dict, method: str):
+    for name, values in grid.items():
+        if name == "method":
+            family = next((f for f in FAMILIES if method in f), {method})
+            bad = [m for m in values if m not in family]
+            if bad:
+                raise ValueError(f"grid method(s) {bad} do not share a program with "
+                                 f"{method!r}; choose among: {', '.join(sorted(family))}")
+        elif name not in HYPER_FIELDS:
+            raise ValueError(f"{name!r} cannot be swept in one program; sweepable fields: "
+                             f"method, {', '.join(HYPER_FIELDS)}")
+        if len(values) == 0:
+            raise ValueError(f"grid[{name!r}] is empty")
+
+
+def sweep(scenario: str, method: str = "irat", grid: dict | None = None, seeds: int = 4,
+          steps: int = 50_000, action: str = "continuous", base_seed: int = 0,
+          variant: str = "paper", **overrides):
+    """Train every grid point with ``seeds`` seeds in one program; returns a tidy
+    ``pandas.DataFrame``, one row per (point, seed, evaluation), with the grid values, ``seed``,
+    ``eval``, ``env_steps`` and the evaluation metrics (``team_return``,
+    ``team_return_individual_policy``, ``exp_individual_reward``, ...)."""
+    import pandas as pd
+
+    grid = dict(grid or {})
+    if seeds <= 0:
+        raise ValueError(f"seeds must be positive, got {seeds}")
+    _check_grid(grid, method)
+    config = preset(scenario, action, method, variant=variant, total_steps=steps, **overrides)
+    trainer = make_train(config)
+    names = list(grid)
+    points = list(itertools.product(*(grid[n] for n in names))) or [()]
+    hypers, keys, labels = [], [], []
+    for point in points:
+        values = dict(zip(names, point, strict=True))
+        m = values.pop("method", method)
+        base = preset(scenario, action, m, variant=variant, total_steps=steps,
+                      **overrides).hyper()
+        h = base.replace(**{k: float(v) for k, v in values.items()})
+        for s in range(seeds):
+            hypers.append(h)
+            keys.append(jax.random.key(base_seed + s))
+            labels.append((point, base_seed + s))
+    hyper = jax.tree.map(lambda *xs: jnp.asarray(xs, jnp.float32), *hypers)
+    _, metrics = train_many(trainer, jnp.stack(keys), hyper)
+    evals = {k.removeprefix("eval/"): np.asarray(v) for k, v in metrics["eval"].items()}
+    n_eval = next(iter(evals.values())).shape[1]
+    rows = []
+    for b, (point, seed) in enumerate(labels):
+        for e in range(n_eval):
+            row = dict(zip(names, point, strict=True))
+            row.update(seed=seed, eval=e,
+                       env_steps=e * config.eval_every * config.steps_per_update)
+            row.update({k: float(v[b, e]) for k, v in evals.items()})
+            rows.append(row)
+    return pd.DataFrame(rows)

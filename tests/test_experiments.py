@@ -1,0 +1,176 @@
+"""The command line and what it leaves behind: tiny runs, resume equality, render, compare,
+bad input (exit 2, nothing written), atomic writes, the non-finite stop, the sweep notebook."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.mpe.attack import Attack
+from experiments import common, compare, render
+from experiments import run as run_cli
+from experiments.sweep import sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+# 2 envs x 25 steps, eval every 2 updates, 3 evaluations
+TINY = ["--scenario", "attack", "--steps", "300", "--eval-every", "2", "--seeds", "2",
+        "--set", "n_envs=2", "--set", "epochs=2", "--set", "eval_envs=2", "--quiet"]
+
+
+def read_csv(path):
+    return list(csv.DictReader(Path(path).open()))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "full"
+    assert run_cli.main(TINY + ["--out", str(out)]) == 0
+    return out
+
+
+def test_run_writes_every_file(finished):
+    for name in ("config.json", "metrics.csv", "summary.json", "curves.png"):
+        assert (finished / name).stat().st_size > 0, name
+    assert common.latest_checkpoint(finished) is not None
+    rows = read_csv(finished / "metrics.csv")
+    assert len(rows) == 2 * 4  # 2 seeds x (1 + 3 evaluations)
+    assert {r["seed"] for r in rows} == {"0", "1"}
+    assert [int(r["env_steps"]) for r in rows[:4]] == [0, 100, 200, 300]
+    saved = json.loads((finished / "config.json").read_text())
+    assert saved["config"]["scenario"] == "attack" and saved["config"]["n_envs"] == 2
+    assert saved["versions"]["jax"] == jax.__version__
+    summary = json.loads((finished / "summary.json").read_text())
+    team = summary["metrics"]["eval/team_return"]
+    final = [float(r["eval/team_return"]) for r in rows if r["eval"] == "3"]
+    np.testing.assert_allclose(team["final_mean"], np.mean(final), rtol=1e-6)
+    # 95% CI with 2 seeds: t(1) = 12.706 x sd / sqrt(2)
+    np.testing.assert_allclose(team["final_ci95"], 12.706 * np.std(final, ddof=1) / np.sqrt(2),
+                               rtol=1e-6, atol=1e-12)
+    assert summary["status"] == "complete"
+    assert not list(finished.glob("*.tmp*"))
+
+
+def test_resume_equals_uninterrupted(finished, tmp_path):
+    out = tmp_path / "interrupted"
+    out.mkdir()
+    config = common.build_config("attack", "irat", "continuous", 300, 2,
+                                 sets={"n_envs": 2, "epochs": 2, "eval_envs": 2})
+    summary = common.run(config, 2, 0, out, quiet=True, max_blocks=1, echo=lambda *a: None)
+    assert summary["status"] == "interrupted"
+    assert len(read_csv(out / "metrics.csv")) == 2 * 2
+    assert run_cli.main(["--resume", str(out), "--quiet"]) == 0
+    assert read_csv(out / "metrics.csv") == read_csv(finished / "metrics.csv")
+
+
+def test_existing_folder_is_not_overwritten(finished, capsys):
+    before = (finished / "metrics.csv").read_bytes()
+    assert run_cli.main(TINY + ["--out", str(finished)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert (finished / "metrics.csv").read_bytes() == before
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scenario", "nowhere"], "valid scenarios: attack"),
+    (["--method", "nope"], "valid methods: irat"),
+    (["--set", "xi_stop=1"], "unknown config field 'xi_stop'"),
+    (["--set", "lr=fast"], "lr='fast' is not a valid float"),
+    (["--steps", "-5"], "--steps must be positive"),
+    (["--seeds", "0"], "--seeds must be a positive integer"),
+    (["--set", "xi_end=-1"], "xi_end must be >= 0"),
+    (["--steps", "100", "--eval-every", "50"], "shorter than one evaluation interval"),
+    (["--action", "hover"], "action='hover' is not valid; choose one of: continuous"),
+])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "never"
+    assert run_cli.main(["--out", str(out), "--quiet"] + args) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_compare_bad_method_list(tmp_path, capsys):
+    assert compare.main(["--methods", "irat,bogus", "--out", str(tmp_path / "c")]) == 2
+    assert "valid methods" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
+def test_render_writes_a_gif(finished, tmp_path):
+    gif = tmp_path / "episode.gif"
+    assert render.main([str(finished), "--out", str(gif), "--steps", "5"]) == 0
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(gif)
+    assert 1 <= len(frames) <= 5 and frames[0].ndim == 3
+
+
+def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
+    path = tmp_path / "metrics.csv"
+    common.atomic_write(path, "old\n")
+
+    def boom(self, text):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(Path, "write_text", boom)
+    with pytest.raises(OSError):
+        common.atomic_write(path, "new\n")
+    monkeypatch.undo()
+    assert path.read_text() == "old\n"
+
+
+@dataclasses.dataclass(frozen=True)
+class PoisonedAttack(Attack):
+    """Test-only environment: the individual reward turns NaN once the episode clock passes
+    ``poison_after`` (attack has no time limit, so training reaches it after a few updates)."""
+
+    poison_after: int = 60
+
+    def rewards(self, prev_state, state, p):
+        rew, terminated, state, info = super().rewards(prev_state, state, p)
+        bad = state.t >= self.poison_after
+        return rew.replace(individual=jnp.where(bad, jnp.nan, rew.individual)), terminated, \
+            state, info
+
+
+def test_non_finite_stops_with_seed_and_update_and_keeps_results(tmp_path):
+    env = PoisonedAttack(action_type="continuous")
+    config = common.build_config("attack", "ir", "continuous", 600, 2,
+                                 sets={"n_envs": 2, "epochs": 1, "eval_envs": 2})
+    out = tmp_path / "nan"
+    out.mkdir()
+    with pytest.raises(common.NonFiniteError, match=r"seed 0 at update \d+") as err:
+        common.run(config, 1, 0, out, quiet=True, env=env, echo=lambda *a: None)
+    update = int(str(err.value).split("at update ")[1].split(";")[0])
+    # 25 steps per update: the clock passes 60 during the third update (index 2)
+    assert update == 2
+    rows = read_csv(out / "metrics.csv")
+    assert [r["eval"] for r in rows] == ["0", "1"]  # the good block is kept
+    assert all(np.isfinite(float(r["eval/team_return"])) for r in rows)
+    assert common.latest_checkpoint(out).name == "block_000001"
+    assert json.loads((out / "summary.json").read_text())["status"] == "non-finite"
+    assert envs.REGISTRY["attack"] is Attack  # the test env was never registered
+
+
+def test_sweep_rejects_fields_outside_the_program():
+    with pytest.raises(ValueError, match="sweepable fields: method, lr"):
+        sweep("spread", grid={"hidden": [32, 64]})
+    with pytest.raises(ValueError, match="do not share a program"):
+        sweep("spread", "irat", grid={"method": ["ir"]})
+
+
+def test_sweep_notebook_executes():
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(ROOT / "notebooks" / "sweep.ipynb", as_version=4)
+    NotebookClient(nb, timeout=540, kernel_name="python3",
+                   resources={"metadata": {"path": str(ROOT)}}).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
