@@ -358,6 +358,15 @@ PRESETS: dict[tuple[str, str], dict] = {
         xi_updates=10000, alpha_start=0.0, alpha_end=1.0, alpha_updates=10000,
         beta_start=1.0, beta_end=0.0, beta_updates=10000),
 }
+# Multiwalker (reference section 2, multiwalker_irat.sh): 500-step rollouts, 6M steps = 1500
+# updates; xi *rises* 0.2 -> 0.5; alpha (pi_I's KL) 0 -> 1, beta (pi_T's KL) 1.5 -> 0.5;
+# Transfer switches at update 750 (half the run). Evaluation plays the 500-step limit.
+PRESETS[("multiwalker", "continuous")] = dict(
+    total_steps=6_000_000, rollout_len=500, eval_steps=500, eval_every=10,
+    lr=5e-4, ent_start=0.1, ent_end=0.01, ent_updates=1200, xi_start=0.2, xi_end=0.5,
+    xi_updates=1500, alpha_start=0.0, alpha_end=1.0, alpha_updates=1500,
+    beta_start=1.5, beta_end=0.5, beta_updates=1500, zeta_updates=1500,
+    schedule_reference_updates=1500)
 # No discrete positive-reward script exists; it uses the discrete Predator-Prey values.
 PRESETS[("predator_prey_positive", "discrete")] = PRESETS[("predator_prey", "discrete")]
 

@@ -264,3 +264,67 @@ def test_seeds_sharded_over_four_devices_match_one_device():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                          text=True, timeout=540)
     assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]
+
+
+def _gae_numpy(r, v, v_next, done, gamma, lam):
+    adv, running = np.zeros_like(r), np.zeros_like(r[0])
+    for t in reversed(range(r.shape[0])):
+        running = r[t] + gamma * (1 - done[t]) * v_next[t] - v[t] + gamma * lam * (
+            1 - done[t]) * running
+        adv[t] = running
+    return adv
+
+
+@pytest.mark.parametrize("method", ["ir", "tr", "rs"])
+def test_single_critic_gradients_equal_hand_built_ppo(method):
+    """IR/TR/RS: the advantage is GAE of the right reward, and the actor gradient is that of a
+    plain PPO-clip loss with entropy bonus written here from scratch."""
+    import distrax
+
+    config = tiny("attack", "discrete", method, rs_weight=0.5)
+    trainer = make_train(config)
+    hyper = config.hyper()
+    rs = trainer.init(jax.random.key(4), hyper)
+    rs, traj, _ = jax.jit(trainer._rollout)(rs)
+    norm = rs.value_norms[0]
+    rs2, targets, _ = jax.jit(trainer._targets)(rs, traj, hyper)
+
+    # --- the advantage by hand
+    r_i, r_t = np.asarray(traj.reward_individual), np.asarray(traj.reward_team)[..., None]
+    reward = {"ir": r_i, "tr": np.broadcast_to(r_t, r_i.shape), "rs": r_i + 0.5 * r_t}[method]
+    mean, std = (float(x) for x in norm.moments())
+    raw = np.asarray(traj.values[0]) * std + mean  # [T, E], one value per env
+    _, _, last = trainer._values(rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms)
+    v_next = np.concatenate([raw[1:], np.asarray(last[0])[None]], 0)
+    done = np.asarray(traj.terminated | traj.truncated, np.float32)[..., None]
+    N = trainer.n_agents
+    adv = _gae_numpy(reward, np.repeat(raw[..., None], N, -1), np.repeat(v_next[..., None], N, -1),
+                     done, config.gamma, config.gae_lambda)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-5)
+    np.testing.assert_allclose(targets[0]["adv"], adv, rtol=1e-4, atol=1e-4)
+
+    # --- the actor gradient by hand, on the whole rollout as one minibatch
+    seq, critic_h = trainer._batch(traj, targets)
+    mb = dict(seq, critic_h=critic_h)
+    coef = trainer.coefficients(hyper, rs2.update)
+    grads, _ = trainer._grads(rs2.params, mb, coef, hyper)
+
+    def ppo_loss(actor_params):
+        L, S = mb["valid"].shape
+        _, dist = trainer.actor.apply(actor_params, mb["actor_h"][0].reshape(S * N, -1),
+                                      mb["obs"].reshape(L, S * N, -1),
+                                      jnp.repeat(mb["start"], N, axis=1))
+        d = distrax.Categorical(logits=dist.a.reshape(L, S, N, -1))
+        ratio = jnp.exp(d.log_prob(mb["action"]) - mb["logp"][..., 0])
+        a = mb["targets"][0]["adv"]
+        surrogate = jnp.minimum(ratio * a, jnp.clip(ratio, 0.8, 1.2) * a)
+        w = jnp.broadcast_to(mb["valid"][..., None], a.shape)
+        m = lambda x: jnp.sum(x * w) / jnp.sum(w)
+        return -m(surrogate) - coef.ent * m(d.entropy())
+
+    one = jax.tree.map(lambda x: x[0], rs2.params.actors)
+    want = jax.grad(ppo_loss)(one)
+    got = jax.tree.map(lambda x: x[0], grads.actors)
+    for (path, g), w in zip(jax.tree_util.tree_leaves_with_path(got), jax.tree.leaves(want),
+                            strict=True):
+        np.testing.assert_allclose(g, w, rtol=2e-3, atol=1e-6, err_msg=jax.tree_util.keystr(path))
