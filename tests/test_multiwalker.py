@@ -99,19 +99,32 @@ def test_reference_masses():
     assert float(m_pkg) == pytest.approx(3.048, abs=2e-3)
 
 
+# The pose the fork's reset leaves, measured with Box2D 2.3.10 on the fork's scene: hull origin
+# 5.732 m with the lowest foot corner 0.037 m up (Box2D rests 0.015 m of polygon skin above the
+# ground, which point contacts do not have), joints (hip1, knee1, hip2, knee2) and joint speeds.
+B2D_RESET_HULL_Y = 5.732 - 0.015
+B2D_RESET_JOINTS = [0.436, -0.885, 0.339, -0.884]
+B2D_RESET_SPEEDS = [0.265, -0.502, 0.283, -0.538]
+
+
 def test_reset_observation_layout():
     env, p = _env()
     obs, s = _reset()
     obs, q = np.asarray(obs), np.asarray(s.q)
-    # Walkers at x = 4.667 + i * 4.667, hull level, legs at -+0.05, knees at 0.
+    # Walkers at x = 4.667 + i * 4.667, hull level, in the crouch the fork's reset leaves.
     np.testing.assert_allclose(q[:, 0], [14 / 3, 28 / 3], atol=1e-5)
-    np.testing.assert_allclose(q[:, 3:], [[-0.05, 0, 0.05, 0]] * 2, atol=1e-6)
+    np.testing.assert_allclose(q[:, 1], B2D_RESET_HULL_Y, atol=5e-3)
+    np.testing.assert_allclose(q[:, 3:], [B2D_RESET_JOINTS] * 2, atol=2e-3)
+    np.testing.assert_allclose(np.asarray(s.qd[:, 3:]), [B2D_RESET_SPEEDS] * 2, atol=2e-3)
     np.testing.assert_allclose(obs[:, 0], 0.0, atol=1e-7)  # hull angle
-    np.testing.assert_allclose(obs[:, 4], -0.05, atol=1e-6)  # hip1
-    np.testing.assert_allclose(obs[:, 6], 1.0, atol=1e-6)  # knee1 + 1
-    np.testing.assert_allclose(obs[:, 9], 0.05, atol=1e-6)  # hip2
-    # Feet start on the ground: lower-leg contact flags are on.
-    np.testing.assert_array_equal(obs[:, [8, 13]], 1.0)
+    np.testing.assert_allclose(obs[:, 4], 0.436, atol=2e-3)  # hip1
+    np.testing.assert_allclose(obs[:, 5], 0.265 / 4, atol=1e-3)  # hip1 speed / 4
+    np.testing.assert_allclose(obs[:, 6], 1 - 0.885, atol=2e-3)  # knee1 + 1
+    np.testing.assert_allclose(obs[:, 7], -0.502 / 6, atol=1e-3)  # knee1 speed / 6
+    np.testing.assert_allclose(obs[:, 9], 0.339, atol=2e-3)  # hip2
+    # Feet hang 2.2 cm up, just past the 2 cm contact distance: no ground contact yet (Box2D's
+    # flags also go off at the first step, the feet rising 3.5 cm after the reset snap).
+    np.testing.assert_array_equal(obs[:, [8, 13]], 0.0)
     # Lidar: fraction = hull height / (cos(0.15 k) * 160/30), clipped to 1.
     h = q[0, 1] - 400 / 30 / 4
     want = np.minimum(h / (np.cos(0.15 * np.arange(10)) * 160 / 30), 1.0)
@@ -122,9 +135,10 @@ def test_reset_observation_layout():
     np.testing.assert_array_equal(obs[1, 26:28], 0.0)
     np.testing.assert_allclose(obs[0, 26:28], [(28 / 3 - 14 / 3) / lp, 0.0], atol=5e-3)
     np.testing.assert_allclose(obs[1, 24:26], [-(28 / 3 - 14 / 3) / lp, 0.0], atol=5e-3)
-    # Package at x = 7, leg_h above the hull origin.
-    np.testing.assert_allclose(obs[0, 28:30], [(7 - 14 / 3) / lp, (34 / 30) / lp], atol=5e-3)
-    np.testing.assert_allclose(obs[1, 28:30], [(7 - 28 / 3) / lp, (34 / 30) / lp], atol=5e-3)
+    # Package at x = 7, y = TERRAIN_HEIGHT + 3 LEG_H = 6.733 m.
+    dy = (400 / 30 / 4 + 3 * 34 / 30 - B2D_RESET_HULL_Y) / lp
+    np.testing.assert_allclose(obs[0, 28:30], [(7 - 14 / 3) / lp, dy], atol=5e-3)
+    np.testing.assert_allclose(obs[1, 28:30], [(7 - 28 / 3) / lp, dy], atol=5e-3)
     # One-hot ids in the fork's 40 slots.
     np.testing.assert_array_equal(obs[:, 31:], np.eye(2, 40))
 
@@ -297,12 +311,15 @@ def _policy_episode(policy, state, steps):
 
 
 def test_zero_action_collapse_falls_near_step_116():
-    """The fork's walkers go limp under zero action and the first fall ends the episode at
-    step 116; here reset takes no extra step, so 115 is the same moment."""
+    """The fork's walkers go limp under zero action: after 30 steps the hulls are at 5.25 m
+    and the package at 5.73 m (the walkers crouched onto their knee limits), and the first
+    fall ends the episode at step 116 (Box2D 2.3.10 on the fork's flat-ground scene: 114)."""
     _, s = _reset()
     team, term, pkg, q = _policy_episode(lambda s: jnp.zeros((2, 4)), s, 200)
+    np.testing.assert_allclose(q[29, :, 1], 5.25, atol=0.05)
+    assert float(pkg[29, 1]) == pytest.approx(5.73, abs=0.05)
     first = int(np.argmax(term)) + 1
-    assert term.any() and 95 <= first <= 135, first
+    assert term.any() and 104 <= first <= 128, first
 
 
 def test_package_rests_on_two_standing_walkers():
@@ -320,19 +337,24 @@ def test_package_rests_on_two_standing_walkers():
     assert np.median(gap) < 0.01 and np.quantile(gap, 0.98) < 0.03 and gap.max() < 0.06
     assert np.ptp(y[100:]) < 0.25  # the servo makes the walkers bob; no sinking or drop
     assert np.all(np.abs(pkg[:, 2]) < 0.05)
-    # Joint limits hold within Baumgarte slack.
-    assert np.all(q[:, :, [4, 6]] < -0.1 + 0.02)
+    # Joint limits hold within Box2D's angular slop (2 degrees) and Baumgarte slack.
+    assert np.all(q[:, :, [4, 6]] < -0.1 + 2 * math.pi / 180 + 0.02)
 
 
 def test_random_policy_episodes_match_the_reference_ranges():
-    """Fork, random actions: mean episode length 203 (PettingZoo 98-196), team return -4.9.
+    """Uniform random actions, measured as the reference was: auto-reset runs of 5,000 steps,
+    no time limit (the fork has none), statistics over the episodes that end.
 
-    Measured here: about 83 steps and -0.3 (fewer drops, 2-3 % of episodes against the fork's
-    9 %), a known deviation; the bounds are the issue's "about 100-200 steps, near -5" widened
-    to hold it, so a solver change that makes walkers fall at once or never still fails."""
+    Reference (the fork's physics, 3 x 5,000 steps): mean length 203, mean team return -4.9,
+    4 of 46 episodes end by a drop (9 %). Box2D 2.3.10 on a re-creation of the fork's scene,
+    16 x 5,000 steps, flat ground / grass: mean length 218 / 176, median 70 / 70, team return
+    -5.1 / -4.0, drops 10.4 % / 8.9 %. Most episodes end by a fall within 50-110 steps; about
+    one in ten lasts 300-2,000 steps, which carries the mean (and makes it noisy), so the median
+    is bounded tightly and the mean loosely."""
     env, p = _env()
+    p = p.replace(max_steps=0)
     auto = envs.AutoReset(env)
-    batch, steps = 32, 700
+    batch, steps = 16, 5000
 
     @jax.jit
     def run(key):
@@ -343,23 +365,27 @@ def test_random_policy_episodes_match_the_reference_ranges():
             s, ret, length = carry
             ka, ks = jax.random.split(k)
             a = jax.vmap(env.sample_actions)(jax.random.split(ka, batch))
-            _, s, r, done, _ = jax.vmap(auto.step, in_axes=(0, 0, 0, None))(
+            _, s, r, done, info = jax.vmap(auto.step, in_axes=(0, 0, 0, None))(
                 jax.random.split(ks, batch), s, a, p
             )
             ret, length = ret + r.team, length + 1
             over = done.episode_over
-            out = (over, ret, length, done.truncated)
+            out = (over, ret, length, info["dropped"], done.truncated)
             return (s, jnp.where(over, 0.0, ret), jnp.where(over, 0, length)), out
 
         init = (s, jnp.zeros(batch), jnp.zeros(batch, jnp.int32))
         return jax.lax.scan(body, init, jax.random.split(k1, steps))[1]
 
-    over, ret, length, trunc = (np.asarray(x) for x in run(jax.random.PRNGKey(0)))
-    ends = over & ~trunc
-    assert ends.sum() > 60
-    mean_len, mean_ret = length[ends].mean(), ret[ends].mean()
-    assert 70 <= mean_len <= 260, mean_len
-    assert -12.0 <= mean_ret <= 1.0, mean_ret
+    over, ret, length, dropped, trunc = (np.asarray(x) for x in run(jax.random.PRNGKey(0)))
+    assert not trunc.any()
+    n = over.sum()
+    assert n > 150, n
+    lengths, returns = length[over], ret[over]
+    assert 60 <= np.median(lengths) <= 88, np.median(lengths)
+    assert 130 <= lengths.mean() <= 320, lengths.mean()
+    assert np.quantile(lengths, 0.1) >= 40, np.quantile(lengths, 0.1)
+    assert -9.0 <= returns.mean() <= -2.5, returns.mean()
+    assert 0.04 <= dropped[over].mean() <= 0.18, dropped[over].mean()
 
 
 # ----------------------------------------------------------------------------------------

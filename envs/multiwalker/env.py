@@ -122,13 +122,21 @@ class MultiwalkerParams:
     speed_knee: float = 6.0
     hip_limits: tuple = (-0.8, 1.1)
     knee_limits: tuple = (-1.6, -0.1)
+    # Box2D corrects a joint limit only beyond b2_angularSlop (2 degrees), so a loaded joint
+    # rests that far past its limit (measured: knee -1.633 crouched, hip 1.131 pushed).
+    angular_slop: float = 2.0 * np.pi / 180.0
     # Layout.
     terrain_height: float = 400.0 / SCALE / 4.0
     terrain_step: float = 14.0 / SCALE
     terrain_startpad: int = 20
     terrain_length: int = int(200 * N_WALKERS / 8)
     walker_spacing_steps: float = 10.0
-    initial_leg_angle: float = 0.05
+    # Pose the fork's reset leaves (hip1, knee1, hip2, knee2) and its joint speeds: Box2D
+    # creates the legs 0.53 m off their hip anchors and its position solver snaps them in, which
+    # crouches the walker (measured with Box2D 2.3.10 on the fork's scene, see the docstring).
+    initial_joints: tuple = (0.436, -0.885, 0.339, -0.884)
+    initial_joint_speeds: tuple = (0.265, -0.502, 0.283, -0.538)
+    initial_foot_gap: float = 0.022  # lowest foot corner above the ground
     initial_random: float = 5.0
     # Observation.
     fps: float = 50.0
@@ -243,18 +251,19 @@ class Multiwalker(MultiAgentEnv):
         p = params
         k_push, k_obs = jax.random.split(key)
         n = self.n_agents
-        a0 = p.initial_leg_angle
-        joints = jnp.array([-a0, 0.0, a0, 0.0])
+        joints = jnp.asarray(p.initial_joints, jnp.float32)
         q = jnp.concatenate([jnp.zeros(3), joints])
         _, feet, _ = self._chains(p)
         foot_pos, _, _ = physics.chain_kinematics(q, jnp.zeros(WALKER_DOF), feet)
-        y0 = p.terrain_height - jnp.min(foot_pos[:, 1])
+        y0 = p.terrain_height + p.initial_foot_gap - jnp.min(foot_pos[:, 1])
         xs = self.start_x(p)
         q = jnp.tile(q, (n, 1)).at[:, 0].set(xs).at[:, 1].set(y0)
         masses, _, _, _ = self._mass_props(p)
         push = jax.random.uniform(k_push, (n,), minval=-1.0, maxval=1.0) * p.initial_random
         qd = jnp.zeros((n, WALKER_DOF)).at[:, 0].set(push * p.dt / masses[0])
-        pkg = jnp.array([0.0, 0.0, 0.0]).at[0].set(jnp.mean(xs)).at[1].set(y0 + p.leg_h)
+        qd = qd.at[:, 3:].set(jnp.asarray(p.initial_joint_speeds, jnp.float32))
+        pkg_y = p.terrain_height + 3.0 * p.leg_h
+        pkg = jnp.array([0.0, 0.0, 0.0]).at[0].set(jnp.mean(xs)).at[1].set(pkg_y)
         state = MultiwalkerState(
             q=q,
             qd=qd,
@@ -317,6 +326,7 @@ class Multiwalker(MultiAgentEnv):
         motor_cap = p.motor_torque * jnp.abs(a) * dt
 
         lims = jnp.array([p.hip_limits, p.knee_limits, p.hip_limits, p.knee_limits])
+        lims = lims + jnp.array([-1.0, 1.0]) * p.angular_slop
         ang = state.q[:, 3:]
         gap_lo, gap_hi = ang - lims[:, 0], lims[:, 1] - ang
         use_lo = gap_lo < gap_hi
