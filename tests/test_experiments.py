@@ -174,3 +174,16 @@ def test_sweep_notebook_executes():
                    resources={"metadata": {"path": str(ROOT)}}).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
+
+
+def test_compare_draws_methods_on_one_figure(tmp_path):
+    out = tmp_path / "cmp"
+    args = ["--scenario", "attack", "--methods", "ir,tr", "--steps", "200", "--eval-every", "2",
+            "--seeds", "2", "--set", "n_envs=2", "--set", "epochs=1", "--set", "eval_envs=2",
+            "--checkpoint-every", "0", "--quiet", "--out", str(out)]
+    assert compare.main(args) == 0
+    assert (out / "curves.png").stat().st_size > 0
+    table = (out / "summary.md").read_text()
+    assert "| ir |" in table and "| tr |" in table
+    for m in ("ir", "tr"):
+        assert len(read_csv(out / m / "metrics.csv")) == 2 * 3
