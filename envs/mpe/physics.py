@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 INTEGRATORS = ("reference", "mpe2")
@@ -46,7 +47,14 @@ def pairwise_delta(pos: jax.Array) -> tuple[jax.Array, jax.Array]:
 def collision_forces(
     pos: jax.Array, props: EntityProps, contact_force: float, contact_margin: float
 ) -> jax.Array:
-    """Total soft-contact force on every entity, ``[E, 2]``."""
+    """Total soft-contact force on every entity, ``[E, 2]``.
+
+    When ``props.movable`` and ``props.collide`` are concrete (NumPy) arrays, as the scenarios'
+    :meth:`entity_props` give, the colliding pairs are known when tracing and only those are
+    computed, each once (:func:`_static_pair_forces`); otherwise every ordered pair is.
+    """
+    if _is_static(props.movable) and _is_static(props.collide):
+        return _static_pair_forces(pos, props, contact_force, contact_margin)
     n = pos.shape[0]
     delta, dist = pairwise_delta(pos)
     not_self = ~jnp.eye(n, dtype=bool)
@@ -62,6 +70,61 @@ def collision_forces(
     both_movable = props.movable[:, None] & props.movable[None, :]
     ratio = jnp.where(both_movable, props.mass[None, :] / props.mass[:, None], 1.0)
     return jnp.sum(jnp.where(receives[..., None], ratio[..., None] * force_ab, 0.0), axis=1)
+
+
+def _is_static(x) -> bool:
+    return isinstance(x, (np.ndarray, np.bool_, bool))
+
+
+def _static_pair_forces(
+    pos: jax.Array, props: EntityProps, contact_force: float, contact_margin: float
+) -> jax.Array:
+    """:func:`collision_forces` for masks known at trace time, the same formula term by term.
+
+    Only the unordered pairs ``a < b`` that collide and of which one is movable are computed;
+    the force on ``b`` from ``a`` is the exact negation of the one on ``a`` from ``b`` (the
+    distance, penetration and scaling are symmetric). Each entity's contributions are then
+    added in increasing order of the other entity, as the dense sum over ``b`` adds them, and
+    an entity that receives none (immovable, or touching no collider) gets exact zeros.
+    """
+    movable = np.asarray(props.movable, bool)
+    collide = np.asarray(props.collide, bool)
+    n = pos.shape[0]
+    pairs = [
+        (a, b)
+        for a in range(n)
+        for b in range(a + 1, n)
+        if collide[a] and collide[b] and (movable[a] or movable[b])
+    ]
+    if not pairs:
+        return jnp.zeros_like(pos)
+    # Rows of pos by static slices (a gather under vmap is slow on CPU).
+    rows = [pos[i] for i in range(n)]
+    delta = jnp.stack([rows[a] - rows[b] for a, b in pairs])  # [P, 2]
+    dist = jnp.sqrt(jnp.sum(delta**2, axis=-1))
+    safe_dist = jnp.where(dist > 0.0, dist, 1.0)
+    size = props.size
+    dist_min = jnp.stack([size[a] + size[b] for a, b in pairs])
+    k = contact_margin
+    penetration = jnp.logaddexp(0.0, -(safe_dist - dist_min) / k) * k
+    force = contact_force * delta / safe_dist[:, None] * penetration[:, None]  # on a, from b
+    mass = props.mass
+    terms: list[list[jax.Array]] = [[] for _ in range(n)]
+    for p, (a, b) in enumerate(pairs):
+        # Appended in increasing order of the other entity: a is visited before b's own pairs.
+        if movable[a]:
+            f = force[p]
+            terms[a].append(mass[b] / mass[a] * f if movable[a] and movable[b] else f)
+        if movable[b]:
+            f = -force[p]
+            terms[b].append(mass[a] / mass[b] * f if movable[a] and movable[b] else f)
+    out = []
+    for e in range(n):
+        acc = jnp.zeros((2,), pos.dtype)
+        for t in terms[e]:
+            acc = acc + t
+        out.append(acc)
+    return jnp.stack(out)
 
 
 def clamp_speed(vel: jax.Array, max_speed: jax.Array) -> jax.Array:

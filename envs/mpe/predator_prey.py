@@ -35,6 +35,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Rewards
@@ -87,9 +88,10 @@ class PredatorPrey(ParticleEnv):
         return physics.EntityProps(
             size=jnp.concatenate([full(na, p.predator_size), full(ns, p.prey_size),
                                   full(nl, p.obstacle_size)]),
-            mass=jnp.ones((self.n_entities,)),
-            movable=jnp.arange(self.n_entities) < na + ns,
-            collide=jnp.ones((self.n_entities,), bool),
+            # Static (NumPy) masks: physics computes only the colliding pairs.
+            mass=np.ones((self.n_entities,), np.float32),
+            movable=np.arange(self.n_entities) < na + ns,
+            collide=np.ones((self.n_entities,), bool),
             max_speed=jnp.concatenate([full(na, p.predator_max_speed),
                                        full(ns, p.prey_max_speed), full(nl, jnp.inf)]),
         )

@@ -23,6 +23,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs.core import Rewards
@@ -58,9 +59,10 @@ class Spread(ParticleEnv):
         na, nl = self.n_agents, self.n_landmarks
         return physics.EntityProps(
             size=jnp.concatenate([jnp.full((na,), p.agent_size), jnp.full((nl,), p.landmark_size)]),
-            mass=jnp.ones((na + nl,)),
-            movable=jnp.arange(na + nl) < na,
-            collide=jnp.arange(na + nl) < na,
+            # Static (NumPy) masks: physics computes only the colliding pairs.
+            mass=np.ones((na + nl,), np.float32),
+            movable=np.arange(na + nl) < na,
+            collide=np.arange(na + nl) < na,
             max_speed=jnp.full((na + nl,), jnp.inf),
         )
 
