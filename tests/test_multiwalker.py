@@ -65,7 +65,8 @@ def standing_state(env, p):
     (feet,) = env._chains(p, ("feet",))
     fpos, _, _ = physics.chain_kinematics(s.q[0], s.qd[0], feet)
     dy = p.terrain_height - fpos[:, 1].min()
-    return s.replace(q=s.q.at[:, 1].add(dy), pkg=s.pkg.at[1].add(dy))
+    q = s.q.at[:, 1].add(dy)
+    return s.replace(q=q, pkg=s.pkg.at[1].set(q[0, 1] + 34 / 30))  # package leg_h above hulls
 
 
 # ----------------------------------------------------------------------------------------
@@ -337,8 +338,8 @@ def test_package_rests_on_two_standing_walkers():
     assert np.median(gap) < 0.01 and np.quantile(gap, 0.98) < 0.03 and gap.max() < 0.06
     assert np.ptp(y[100:]) < 0.25  # the servo makes the walkers bob; no sinking or drop
     assert np.all(np.abs(pkg[:, 2]) < 0.05)
-    # Joint limits hold within Box2D's angular slop (2 degrees) and Baumgarte slack.
-    assert np.all(q[:, :, [4, 6]] < -0.1 + 2 * math.pi / 180 + 0.02)
+    # Joint limits hold within Baumgarte slack.
+    assert np.all(q[:, :, [4, 6]] < -0.1 + 0.02)
 
 
 def test_random_policy_episodes_match_the_reference_ranges():

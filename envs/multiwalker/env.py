@@ -43,14 +43,26 @@ How this differs from Box2D (the fork's physics), every known way:
   (these contacts are detected, within ``contact_tol``, and end the episode at once, as the
   fork's ``terminate_on_fall`` does; walkers never touch each other in the fork except hull
   to hull).
-* Joint limits: one unilateral row for the nearer limit; Box2D's limit state machine and
-  3x3 block solve are not reproduced. Motors are solved with the articulated effective mass.
-* Reset: walkers start with their feet on the ground and the hip/leg anchors joined (Box2D
-  starts the legs 0.53 m off their hip anchor and lets the joint pull them in); the package
-  starts ``leg_h`` above the hull origin, as in the reference. The reset's horizontal hull
-  push ``U(-5, 5) N`` is applied as the velocity change of one step on the hull mass alone.
-  The fork's extra zero-action step inside ``reset`` (which only synchronised its reward
-  trackers) is not taken, so step counts are one lower than the fork's.
+* Joint limits: one speculative unilateral row for the nearer limit, so a joint stops at its
+  limit. Box2D's limit is not speculative and its position pass corrects only beyond
+  b2_angularSlop (2 degrees), so a loaded Box2D joint rests up to 0.035 rad past the limit
+  (measured: knee -1.633 crouched, hip 1.131 pushed); its limit state machine and 3x3 block
+  solve are not reproduced either. (Modelling the slop was tried: it made a walker holding a
+  standing pose fall under the reset push, which Box2D does not.)
+  Motors are solved with the articulated effective mass.
+* Reset: Box2D creates the legs 0.53 m off their hip anchors; the fork's zero-action step
+  inside ``reset`` leaves the knee anchors still 0.2 m apart, and the next step's position pass
+  snaps them in, crouching the walker. Joints cannot separate here, so reset starts from the
+  state Box2D 2.3.10 reaches after that snap (measured on the fork's scene): joints
+  ``initial_joints`` with speeds ``initial_joint_speeds``, hull level, the lowest foot corner
+  ``initial_foot_gap`` above the ground (Box2D's 0.037 m less its 0.015 m resting skin), the
+  package at ``terrain_height + 3 leg_h`` as in the reference. From there the zero-action
+  collapse tracks Box2D's within a few centimetres (hull 5.26 m at step 30, Box2D 5.25). The
+  agent's first action therefore acts on a settled pose, while in Box2D it acts during the
+  snap (e.g. a = (-0.5, 0.5, ...) throws Box2D's knees past their limit in that step). The
+  horizontal hull push ``U(-5, 5) N`` is applied as one step's velocity change on the hull
+  mass, with the uniform drawn as ``erf(z / sqrt 2)`` of a normal shared with the
+  observation noise. Step counts are one lower than the fork's (its snap step is our reset).
 * Ground contact flags and fall / drop detection use a distance test (``contact_tol``)
   after the step, instead of Box2D's BeginContact callbacks.
 * Lidar and observation as the fork; the one-hot id has the fork's 40 slots.
@@ -122,9 +134,6 @@ class MultiwalkerParams:
     speed_knee: float = 6.0
     hip_limits: tuple = (-0.8, 1.1)
     knee_limits: tuple = (-1.6, -0.1)
-    # Box2D corrects a joint limit only beyond b2_angularSlop (2 degrees), so a loaded joint
-    # rests that far past its limit (measured: knee -1.633 crouched, hip 1.131 pushed).
-    angular_slop: float = 2.0 * np.pi / 180.0
     # Layout.
     terrain_height: float = 400.0 / SCALE / 4.0
     terrain_step: float = 14.0 / SCALE
@@ -249,17 +258,20 @@ class Multiwalker(MultiAgentEnv):
     # -- API -------------------------------------------------------------------------------
     def reset(self, key, params):
         p = params
-        k_push, k_obs = jax.random.split(key)
         n = self.n_agents
+        # One draw serves the push and the observation noise (every PRNG call is a sizeable
+        # piece of the compiled program): erf(z / sqrt 2) of a standard normal z is U(-1, 1).
+        z = jax.random.normal(key, (n, 8))
         joints = jnp.asarray(p.initial_joints, jnp.float32)
         q = jnp.concatenate([jnp.zeros(3), joints])
         _, feet, _ = self._chains(p)
         foot_pos, _, _ = physics.chain_kinematics(q, jnp.zeros(WALKER_DOF), feet)
         y0 = p.terrain_height + p.initial_foot_gap - jnp.min(foot_pos[:, 1])
+        lower = jnp.stack([foot_pos[list(ix), 1].min() for ix in LOWER_FEET]) + y0
         xs = self.start_x(p)
         q = jnp.tile(q, (n, 1)).at[:, 0].set(xs).at[:, 1].set(y0)
         masses, _, _, _ = self._mass_props(p)
-        push = jax.random.uniform(k_push, (n,), minval=-1.0, maxval=1.0) * p.initial_random
+        push = jax.scipy.special.erf(z[:, 7] / np.sqrt(2.0)) * p.initial_random
         qd = jnp.zeros((n, WALKER_DOF)).at[:, 0].set(push * p.dt / masses[0])
         qd = qd.at[:, 3:].set(jnp.asarray(p.initial_joint_speeds, jnp.float32))
         pkg_y = p.terrain_height + 3.0 * p.leg_h
@@ -273,7 +285,13 @@ class Multiwalker(MultiAgentEnv):
             lam_p=jnp.zeros(n * ROWS_PACKAGE),
             t=jnp.int32(0),
         )
-        return self.observe(k_obs, state, p), state
+        # The reset state's contact flags and hull velocity (the hull does not turn) follow from
+        # the pose above; the full ``events`` would be a second copy of the kinematics.
+        ev = {
+            "leg_contact": jnp.broadcast_to(lower - p.terrain_height < p.contact_tol, (n, 2)),
+            "hull_vel": qd[:, :2],
+        }
+        return self._observe(z[:, :7], state, p, ev), state
 
     def step(self, key, state, actions, params):
         p = params
@@ -294,7 +312,7 @@ class Multiwalker(MultiAgentEnv):
         terminated = dropped | jnp.any(ev["fallen"]) | finished
         truncated = (p.max_steps > 0) & (new.t >= p.max_steps) & ~terminated
         info = {"fallen": ev["fallen"], "dropped": dropped, "finished": finished}
-        obs = self.observe(key, new, p)
+        obs = self.observe(key, new, p, ev)
         rewards = Rewards(individual=individual, team=team)
         return obs, new, rewards, Done(terminated=terminated, truncated=truncated), info
 
@@ -313,7 +331,11 @@ class Multiwalker(MultiAgentEnv):
             return mass, force, fpos, fjac, tpos, tjac
 
         mass, force, fpos, fjac, tpos, tjac = jax.vmap(per_walker)(state.q, state.qd)
-        minv = jnp.linalg.inv(mass)  # [N, 7, 7]
+        # M is symmetric positive definite: a Cholesky solve is smaller to compile than inv.
+        chol = jax.scipy.linalg.cho_factor(mass)
+        minv = jax.vmap(lambda c: jax.scipy.linalg.cho_solve((c, False), jnp.eye(WALKER_DOF)))(
+            chol[0]
+        )  # [N, 7, 7]
         qd = state.qd + dt * jnp.einsum("nij,nj->ni", minv, force)
         pkg_d = state.pkg_d + dt * jnp.array([0.0, p.gravity, 0.0])
 
@@ -326,7 +348,6 @@ class Multiwalker(MultiAgentEnv):
         motor_cap = p.motor_torque * jnp.abs(a) * dt
 
         lims = jnp.array([p.hip_limits, p.knee_limits, p.hip_limits, p.knee_limits])
-        lims = lims + jnp.array([-1.0, 1.0]) * p.angular_slop
         ang = state.q[:, 3:]
         gap_lo, gap_hi = ang - lims[:, 0], lims[:, 1] - ang
         use_lo = gap_lo < gap_hi
@@ -423,33 +444,40 @@ class Multiwalker(MultiAgentEnv):
         """World positions: foot corners ``[N, 8, 2]``, hull vertices ``[N, 5, 2]``, hull COM
         velocity ``[N, 2]`` and package corners ``[4, 2]``."""
         com, feet, verts = self._chains(p)
-
-        def per_walker(q, qd):
-            fpos, _, _ = physics.chain_kinematics(q, qd, feet)
-            vpos, _, _ = physics.chain_kinematics(q, qd, verts)
-            _, cjac, _ = physics.chain_kinematics(q, qd, com[:1])
-            return fpos, vpos, cjac[0] @ qd
-
-        fpos, vpos, vcom = jax.vmap(per_walker)(state.q, state.qd)
+        points = jnp.concatenate([feet, verts])  # both rigidly posed by q: one kinematics call
+        pos = jax.vmap(lambda q: physics.chain_kinematics(q, jnp.zeros_like(q), points)[0])(
+            state.q
+        )
+        fpos, vpos = pos[:, :N_FEET], pos[:, N_FEET:]
+        # The hull COM moves with the hull: v + omega x R(theta) c.
+        r_com = physics.rot(state.q[:, 2:3], com[0, 0][None, :])[:, 0]
+        vcom = state.qd[:, :2] + state.qd[:, 2:3] * physics.perp(r_com)
         half = jnp.array([p.package_length / 2, p.package_height / 2])
         signs = jnp.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
         corners = state.pkg[:2] + physics.rot(state.pkg[2], signs * half)
         return fpos, vpos, vcom, corners
 
     def events(self, state, p):
-        fpos, vpos, _, corners = self.geometry(state, p)
+        """Contact flags (lower legs on the ground ``[N, 2]``, hull on the ground ``[N]``,
+        package on the ground) and the hull COM velocity ``[N, 2]`` the observation needs."""
+        fpos, vpos, vcom, corners = self.geometry(state, p)
         g, tol = p.terrain_height, p.contact_tol
         lower = jnp.stack([fpos[:, list(ix), 1].min(axis=1) for ix in LOWER_FEET], axis=1)
         return {
             "leg_contact": lower - g < tol,  # [N, 2]
             "fallen": vpos[..., 1].min(axis=1) - g < tol,
             "package_ground": corners[:, 1].min() - g < tol,
+            "hull_vel": vcom,
         }
 
-    def observe(self, key, state, p):
+    def observe(self, key, state, p, ev=None):
+        ev = self.events(state, p) if ev is None else ev
+        return self._observe(jax.random.normal(key, (self.n_agents, 7)), state, p, ev)
+
+    def _observe(self, noise, state, p, ev):
+        """The observation with standard-normal ``noise [N, 7]`` for entries 24-30."""
         n = self.n_agents
-        _, _, vcom, _ = self.geometry(state, p)
-        ev = self.events(state, p)
+        vcom = ev["hull_vel"]
         q, qd = state.q, state.qd
         contact = ev["leg_contact"].astype(jnp.float32)
         legs = []
@@ -473,16 +501,15 @@ class Multiwalker(MultiAgentEnv):
 
         pos = q[:, :2]
         lp = p.package_length
-        k_nb, k_pkg, k_ang = jax.random.split(key, 3)
         left = jnp.concatenate([pos[:1], pos[:-1]]) - pos
         right = jnp.concatenate([pos[1:], pos[-1:]]) - pos
         has_left = (jnp.arange(n) > 0)[:, None]
         has_right = (jnp.arange(n) < n - 1)[:, None]
-        nb_noise = p.position_noise * jax.random.normal(k_nb, (n, 4))
+        nb_noise = p.position_noise * noise[:, :4]
         left = jnp.where(has_left, left / lp + nb_noise[:, :2], 0.0)
         right = jnp.where(has_right, right / lp + nb_noise[:, 2:], 0.0)
-        pkg = (state.pkg[:2] - pos) / lp + p.position_noise * jax.random.normal(k_pkg, (n, 2))
-        pkg_ang = state.pkg[2] + p.angle_noise * jax.random.normal(k_ang, (n,))
+        pkg = (state.pkg[:2] - pos) / lp + p.position_noise * noise[:, 4:6]
+        pkg_ang = state.pkg[2] + p.angle_noise * noise[:, 6]
         one_hot = jnp.eye(n, MAX_AGENTS)
         cols = jnp.stack(hull + legs, axis=1)
         return jnp.concatenate(

@@ -146,38 +146,59 @@ def pgs_solve(walker_rows, package_rows, v_w, v_p, lam_w, lam_p, iters: int):
     )
     n_w, n_p = wr["target"].shape[-1], pr["target"].shape[-1]
 
+    # Rows are looped over (lax.scan), not unrolled: the solver's program stays small and
+    # compiles in a fraction of the time. Row data lead with the row axis so a step slices it.
+    def bounds(fric_of, lo, hi):
+        fric_of = np.asarray(fric_of)
+        return jnp.asarray(np.where(fric_of >= 0, fric_of, 0)), jnp.asarray(fric_of >= 0), lo, hi
+
+    w_f, w_is_f, _, _ = bounds(wr["friction_of"], None, None)
+    p_f, p_is_f, _, _ = bounds(pr["friction_of"], None, None)
+    w_xs = (
+        jnp.arange(n_w),
+        jnp.swapaxes(wr["jac"], 0, 1),  # [m, N, 7]
+        jnp.swapaxes(wr["w"], 0, 1),
+        wr["target"].T,  # [m, N]
+        wr["lo"].T,
+        wr["hi"].T,
+        wr["mu"].T,
+        inv_w.T,
+        w_f,
+        w_is_f,
+    )
+    p_xs = (
+        jnp.arange(n_p), pr["jac_w"], pr["w_w"], pr["jac_p"], pr["w_p"], pr["target"],
+        pr["lo"], pr["hi"], pr["mu"], inv_p, p_f, p_is_f,
+    )
+
+    def walker_row(carry, x):
+        v_w, lam = carry  # [N, 7], [m, N]
+        i, jac, w, target, lo, hi, mu, inv_d, f, is_f = x
+        old = lam[i]
+        new = old + (target - jnp.sum(jac * v_w, axis=-1)) * inv_d
+        b = mu * lam[f]
+        new = jnp.clip(new, jnp.where(is_f, -b, lo), jnp.where(is_f, b, hi))
+        return (v_w + w * (new - old)[:, None], lam.at[i].set(new)), None
+
+    def package_row(carry, x):
+        v_w, v_p, lam = carry  # [N, 7], [3], [m]
+        i, jac_w, w_w, jac_p, w_p, target, lo, hi, mu, inv_d, f, is_f = x
+        old = lam[i]
+        new = old + (target - jnp.sum(jac_w * v_w) - jnp.sum(jac_p * v_p)) * inv_d
+        b = mu * lam[f]
+        new = jnp.clip(new, jnp.where(is_f, -b, lo), jnp.where(is_f, b, hi))
+        d = new - old
+        return (v_w + w_w * d, v_p + w_p * d, lam.at[i].set(new)), None
+
     def sweep(_, carry):
         v_w, v_p, lam_w, lam_p = carry
-        lam_w, lam_p = list(lam_w), list(lam_p)
-        for i in range(n_w):
-            jv = jnp.sum(wr["jac"][:, i] * v_w, axis=-1)
-            new = lam_w[i] + (wr["target"][:, i] - jv) * inv_w[:, i]
-            f = wr["friction_of"][i]
-            if f >= 0:
-                b = wr["mu"][:, i] * lam_w[f]
-                new = jnp.clip(new, -b, b)
-            else:
-                new = jnp.clip(new, wr["lo"][:, i], wr["hi"][:, i])
-            v_w = v_w + wr["w"][:, i] * (new - lam_w[i])[:, None]
-            lam_w[i] = new
-        for i in range(n_p):
-            jv = jnp.sum(pr["jac_w"][i] * v_w) + jnp.sum(pr["jac_p"][i] * v_p)
-            new = lam_p[i] + (pr["target"][i] - jv) * inv_p[i]
-            f = pr["friction_of"][i]
-            if f >= 0:
-                b = pr["mu"][i] * lam_p[f]
-                new = jnp.clip(new, -b, b)
-            else:
-                new = jnp.clip(new, pr["lo"][i], pr["hi"][i])
-            d = new - lam_p[i]
-            v_w = v_w + pr["w_w"][i] * d
-            v_p = v_p + pr["w_p"][i] * d
-            lam_p[i] = new
-        return v_w, v_p, tuple(lam_w), tuple(lam_p)
+        (v_w, lam_w), _ = jax.lax.scan(walker_row, (v_w, lam_w), w_xs)
+        (v_w, v_p, lam_p), _ = jax.lax.scan(package_row, (v_w, v_p, lam_p), p_xs)
+        return v_w, v_p, lam_w, lam_p
 
-    init = (v_w, v_p, tuple(lam_w[:, i] for i in range(n_w)), tuple(lam_p[i] for i in range(n_p)))
+    init = (v_w, v_p, lam_w.T, lam_p)
     v_w, v_p, lam_w, lam_p = jax.lax.fori_loop(0, iters, sweep, init)
-    return v_w, v_p, jnp.stack(lam_w, axis=-1), jnp.stack(lam_p)
+    return v_w, v_p, lam_w.T, lam_p
 
 
 def unilateral_target(gap, dt, baumgarte):
