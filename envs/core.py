@@ -24,10 +24,12 @@ changed, vmapped or swept without building a new object or recompiling for every
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 ACTION_TYPES = ("continuous", "discrete")
@@ -52,6 +54,86 @@ class Done:
     @property
     def episode_over(self) -> jax.Array:
         return jnp.logical_or(self.terminated, self.truncated)
+
+
+# -- random numbers --------------------------------------------------------------------------
+# On CPU, jax lowers every ``jax.random`` call to a while loop over the Threefry rounds, which
+# XLA cannot fuse: in a vmapped step of a small environment that fixed cost per call
+# dominates. ``split`` and ``uniform`` below compute the same Threefry-2x32 hash with the
+# rounds unrolled into ordinary elementwise ops (they fuse with the surrounding code) and give
+# bit-for-bit the numbers of ``jax.random.split(key)`` / ``jax.random.uniform`` -- checked
+# against ``jax.random`` once per process. For anything else (a typed key, another PRNG
+# implementation, ``jax_threefry_partitionable`` off, or a failed check) they call
+# ``jax.random`` itself.
+
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+
+
+def _threefry2x32(k1, k2, x1, x2):
+    """The Threefry-2x32 hash (20 rounds) of jax's PRNG, unrolled."""
+    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
+    x1, x2 = x1 + ks[0], x2 + ks[1]
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            x1 = x1 + x2
+            x2 = (x2 << np.uint32(r)) | (x2 >> np.uint32(32 - r))
+            x2 = x1 ^ x2
+        x1 = x1 + ks[(i + 1) % 3]
+        x2 = x2 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x1, x2
+
+
+def _split_unrolled(key, num):
+    count = np.arange(num, dtype=np.uint32)
+    b1, b2 = _threefry2x32(key[0], key[1], np.zeros_like(count), count)
+    return jnp.stack([b1, b2], axis=-1)
+
+
+def _uniform_unrolled(key, shape, minval, maxval):
+    count = np.arange(int(np.prod(shape)), dtype=np.uint32).reshape(shape)
+    b1, b2 = _threefry2x32(key[0], key[1], np.zeros_like(count), count)
+    one = np.array(1.0, np.float32)
+    bits = ((b1 ^ b2) >> np.uint32(32 - 23)) | one.view(np.uint32)
+    floats = jax.lax.bitcast_convert_type(bits, jnp.float32) - one
+    lo, hi = np.float32(minval), np.float32(maxval)
+    return jnp.maximum(lo, floats * (hi - lo) + lo)
+
+
+@functools.cache
+def _unrolled_matches(partitionable: bool, impl: str) -> bool:
+    if not partitionable or impl != "threefry2x32":
+        return False
+    with jax.ensure_compile_time_eval():
+        key = jnp.array([0x12345678, 0x9ABCDEF0], jnp.uint32)
+        same = np.array_equal(_split_unrolled(key, 3), jax.random.split(key, 3))
+        for shape, lo, hi in (((7, 2), -1.0, 1.0), ((3,), 0.0, 1.0)):
+            same &= np.array_equal(
+                _uniform_unrolled(key, shape, lo, hi),
+                jax.random.uniform(key, shape, minval=lo, maxval=hi),
+            )
+    return bool(same)
+
+
+def _use_unrolled(key) -> bool:
+    if not (key.shape == (2,) and key.dtype == jnp.uint32):
+        return False  # a typed key, or a batch of keys
+    return _unrolled_matches(
+        bool(jax.config.jax_threefry_partitionable), str(jax.config.jax_default_prng_impl)
+    )
+
+
+def split(key: jax.Array, num: int = 2) -> jax.Array:
+    """``jax.random.split(key, num)``, with the hash fused into the caller's code."""
+    return _split_unrolled(key, num) if _use_unrolled(key) else jax.random.split(key, num)
+
+
+def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0,
+            maxval: float = 1.0) -> jax.Array:
+    """``jax.random.uniform(key, shape, minval=minval, maxval=maxval)`` in float32, with the
+    hash fused into the caller's code. ``minval`` and ``maxval`` are Python numbers."""
+    if _use_unrolled(key):
+        return _uniform_unrolled(key, tuple(shape), minval, maxval)
+    return jax.random.uniform(key, shape, minval=minval, maxval=maxval)
 
 
 def discrete_to_force(actions: jax.Array) -> jax.Array:
@@ -110,9 +192,7 @@ class MultiAgentEnv:
         """Uniform random actions: categorical over 5, or U(-1, 1) per component."""
         if self.discrete:
             return jax.random.randint(key, (self.n_agents,), 0, N_DISCRETE_ACTIONS)
-        return jax.random.uniform(
-            key, (self.n_agents, self.continuous_action_dim), minval=-1.0, maxval=1.0
-        )
+        return uniform(key, (self.n_agents, self.continuous_action_dim), -1.0, 1.0)
 
     def default_params(self):
         return self.params_cls()
@@ -150,7 +230,7 @@ class AutoReset:
         return self.env.reset(key, params)
 
     def step(self, key, state, actions, params):
-        key_step, key_reset = jax.random.split(key)
+        key_step, key_reset = split(key)
         obs, next_state, rewards, done, info = self.env.step(key_step, state, actions, params)
         reset_obs, reset_state = self.env.reset(key_reset, params)
         over = done.episode_over

@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs.core import Rewards
+from envs.core import Rewards, split, uniform
 from envs.mpe import physics
 from envs.mpe.base import ParticleEnv, ParticleParams, ParticleState
 
@@ -72,13 +71,9 @@ class Attack(ParticleEnv):
         return p.force_gain * u
 
     def init_state(self, key, p):
-        k_a, k_l = jax.random.split(key)
-        agents = p.agent_spawn * jax.random.uniform(
-            k_a, (self.n_agents, 2), minval=-1.0, maxval=1.0
-        )
-        lms = p.landmark_spawn * jax.random.uniform(
-            k_l, (self.n_landmarks, 2), minval=-1.0, maxval=1.0
-        )
+        k_a, k_l = split(key)
+        agents = p.agent_spawn * uniform(k_a, (self.n_agents, 2), -1.0, 1.0)
+        lms = p.landmark_spawn * uniform(k_l, (self.n_landmarks, 2), -1.0, 1.0)
         pos = jnp.concatenate([agents, lms])
         return ParticleState(pos=pos, vel=jnp.zeros_like(pos), t=jnp.int32(0))
 

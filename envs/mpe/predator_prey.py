@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs.core import Rewards
+from envs.core import Rewards, split, uniform
 from envs.mpe import physics
 from envs.mpe.base import ParticleEnv, ParticleParams, ParticleState
 
@@ -108,9 +108,11 @@ class PredatorPrey(ParticleEnv):
             raise ValueError(f"unknown prey_policy {p.prey_policy!r}; valid: {PREY_POLICIES}")
         gain = self._gain(p.prey_accel, p)
         if p.prey_policy == "random":
-            u = jax.random.uniform(key, (self.n_scripted, 2), minval=-1.0, maxval=1.0)
+            u = uniform(key, (self.n_scripted, 2), -1.0, 1.0)
             return gain * u, state
         prey_pos = state.pos[self.n_agents : self.n_agents + self.n_scripted]
+        # jax.random here, not the fused uniform: fused, XLA rounds the steering below
+        # differently (a few ulp), and this policy's trajectories are kept bit-for-bit.
         fresh = jax.random.uniform(key, (self.n_scripted, 2), minval=-1.0, maxval=1.0)
         reached = jnp.linalg.norm(state.prey_target - prey_pos, axis=-1) < p.prey_size
         target = jnp.where(reached[:, None], fresh, state.prey_target)
@@ -119,12 +121,12 @@ class PredatorPrey(ParticleEnv):
         return gain * u, state.replace(prey_target=target)
 
     def init_state(self, key, p):
-        k_agents, k_obstacles, k_target = jax.random.split(key, 3)
+        k_agents, k_obstacles, k_target = split(key, 3)
         n_moving = self.n_agents + self.n_scripted
-        agents = jax.random.uniform(k_agents, (n_moving, 2), minval=-1.0, maxval=1.0)
-        obstacles = jax.random.uniform(k_obstacles, (self.n_landmarks, 2), minval=-1.0, maxval=1.0)
+        agents = uniform(k_agents, (n_moving, 2), -1.0, 1.0)
+        obstacles = uniform(k_obstacles, (self.n_landmarks, 2), -1.0, 1.0)
         pos = jnp.concatenate([p.agent_spawn * agents, p.obstacle_spawn * obstacles])
-        target = jax.random.uniform(k_target, (self.n_scripted, 2), minval=-1.0, maxval=1.0)
+        target = uniform(k_target, (self.n_scripted, 2), -1.0, 1.0)
         return PredatorPreyState(
             pos=pos, vel=jnp.zeros_like(pos), t=jnp.int32(0), prey_target=target
         )
