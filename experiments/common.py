@@ -11,6 +11,7 @@ resumed run continues with exactly the numbers an uninterrupted one would have p
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
@@ -318,21 +319,11 @@ def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=
     would; used by the resume test). ``env`` replaces the registered scenario.
     """
     out = Path(out)
-    trainer = make_train(config, env=env)
-    hyper = config.hyper()
     seeds = [base_seed + i for i in range(n_seeds)]
     keys = jnp.stack([jax.random.key(s) for s in seeds])
-
-    # seeds sharded over the devices (CPU: one host device per core, see experiments/__init__)
-    devices = usable_devices(n_seeds)
-    sharding = NamedSharding(seed_mesh(devices), PartitionSpec("seeds"))
-    init = jax.jit(jax.vmap(lambda k: trainer.initial_eval(trainer.init(k, hyper))),
-                   in_shardings=sharding, out_shardings=sharding)
-    block_fn = jax.vmap(lambda s: trainer.run(s, hyper, 1))
-    block = jax.jit(block_fn, in_shardings=sharding, out_shardings=sharding)
-    state, eval0 = init(jax.device_put(keys, sharding))
     t_compile = time.perf_counter()
-    block = block.lower(state).compile()
+    trainer, devices, sharding, init, block_fn, block = _program(config, n_seeds, env)
+    state, eval0 = init(jax.device_put(keys, sharding))
     echo(f"compiled in {time.perf_counter() - t_compile:.1f}s; {n_seeds} seed(s) on "
          f"{len(devices)} {jax.default_backend()} device(s)")
     evals = {k: np.asarray(v)[:, None] for k, v in eval0.items()}
@@ -408,6 +399,25 @@ def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=
                 * config.steps_per_update, evals["eval/team_return"],
                 evals["eval/exp_individual_reward"])}, f"{config.scenario} ({config.action})")
     return summary
+
+
+@functools.lru_cache(maxsize=8)
+def _program(config: TrainConfig, n_seeds: int, env=None):
+    """The compiled programs of a run, cached per (config, seeds, env) within the process, so
+    a resumed or repeated run in the same process (notebooks, tests) does not recompile."""
+    trainer = make_train(config, env=env)
+    hyper = config.hyper()
+    # seeds sharded over the devices (CPU: one host device per core, see experiments/__init__)
+    devices = usable_devices(n_seeds)
+    sharding = NamedSharding(seed_mesh(devices), PartitionSpec("seeds"))
+    init = jax.jit(jax.vmap(lambda k: trainer.initial_eval(trainer.init(k, hyper))),
+                   in_shardings=sharding, out_shardings=sharding)
+    block_fn = jax.vmap(lambda s: trainer.run(s, hyper, 1))
+    block = jax.jit(block_fn, in_shardings=sharding, out_shardings=sharding)
+    state = jax.eval_shape(init, jax.ShapeDtypeStruct((n_seeds,), jax.random.key(0).dtype,
+                                                      sharding=sharding))[0]
+    block = block.lower(state).compile()
+    return trainer, devices, sharding, init, block_fn, block
 
 
 def _first_non_finite(train_metrics: dict, state):

@@ -12,6 +12,7 @@ family (irat and its ablations) or the single-critic baselines (ir, tr, rs, tran
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import jax
@@ -41,6 +42,12 @@ def _check_grid(grid: dict, method: str):
             raise ValueError(f"grid[{name!r}] is empty")
 
 
+@functools.lru_cache(maxsize=8)
+def _trainer(config):
+    """One trainer per config, so sweeps over the same program share its compiled form."""
+    return make_train(config)
+
+
 def sweep(scenario: str, method: str = "irat", grid: dict | None = None, seeds: int = 4,
           steps: int = 50_000, action: str = "continuous", base_seed: int = 0,
           variant: str = "paper", **overrides):
@@ -55,7 +62,7 @@ def sweep(scenario: str, method: str = "irat", grid: dict | None = None, seeds: 
         raise ValueError(f"seeds must be positive, got {seeds}")
     _check_grid(grid, method)
     config = preset(scenario, action, method, variant=variant, total_steps=steps, **overrides)
-    trainer = make_train(config)
+    trainer = _trainer(config)
     names = list(grid)
     points = list(itertools.product(*(grid[n] for n in names))) or [()]
     hypers, keys, labels = [], [], []

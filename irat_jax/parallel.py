@@ -16,6 +16,8 @@ before writing files from process 0. Nothing else changes.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -46,11 +48,20 @@ def train_many(trainer, keys, hyper=None, devices=None):
     batch = keys.shape[0]
     if hyper is None:
         hyper = jax.tree.map(lambda x: np.full((batch,), x, np.float32), trainer.config.hyper())
-    devs = usable_devices(batch, devices)
+    devs = tuple(usable_devices(batch, devices))
+    fn, sharding = _program(trainer, devs)
+    if sharding is not None:
+        keys = jax.device_put(keys, sharding)
+        hyper = jax.device_put(hyper, sharding)
+    return fn(keys, hyper)
+
+
+@functools.lru_cache(maxsize=16)
+def _program(trainer, devices: tuple):
+    """The jitted ``vmap(trainer.train)`` for a device tuple, cached so that repeated calls
+    (a notebook re-running a sweep, several grids over one trainer) compile once."""
     fn = jax.vmap(trainer.train)
-    if len(devs) == 1:
-        return jax.jit(fn)(keys, hyper)
-    sharding = NamedSharding(seed_mesh(devs), PartitionSpec("seeds"))
-    keys = jax.device_put(keys, sharding)
-    hyper = jax.device_put(hyper, sharding)
-    return jax.jit(fn, in_shardings=(sharding, sharding), out_shardings=sharding)(keys, hyper)
+    if len(devices) == 1:
+        return jax.jit(fn), None
+    sharding = NamedSharding(seed_mesh(list(devices)), PartitionSpec("seeds"))
+    return jax.jit(fn, in_shardings=(sharding, sharding), out_shardings=sharding), sharding

@@ -3,6 +3,7 @@ loop, every scenario and action type, and seeds sharded over (fake) devices."""
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -239,7 +240,7 @@ SHARDED = textwrap.dedent("""
     from irat_jax import make_train, preset
     from irat_jax.parallel import train_many
     assert jax.device_count() == 4, jax.devices()
-    config = preset("spread", **{tiny})
+    config = preset("spread", "continuous", "ir", **{tiny})  # the smallest program
     trainer = make_train(config)
     keys = jax.random.split(jax.random.key(2), 4)
     _, sharded = train_many(trainer, keys)
@@ -275,6 +276,11 @@ def _gae_numpy(r, v, v_next, done, gamma, lam):
     return adv
 
 
+@functools.lru_cache(maxsize=1)
+def _ir_trainer():
+    return make_train(tiny("attack", "discrete", "ir", rs_weight=0.5))
+
+
 @pytest.mark.parametrize("method", ["ir", "tr", "rs"])
 def test_single_critic_gradients_equal_hand_built_ppo(method):
     """IR/TR/RS: the advantage is GAE of the right reward, and the actor gradient is that of a
@@ -282,7 +288,7 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     import distrax
 
     config = tiny("attack", "discrete", method, rs_weight=0.5)
-    trainer = make_train(config)
+    trainer = _ir_trainer()  # IR, TR and RS are one program: the method enters through hyper
     hyper = config.hyper()
     rs = trainer.init(jax.random.key(4), hyper)
     rs, traj, _ = jax.jit(trainer._rollout)(rs)
@@ -294,7 +300,7 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     reward = {"ir": r_i, "tr": np.broadcast_to(r_t, r_i.shape), "rs": r_i + 0.5 * r_t}[method]
     mean, std = (float(x) for x in norm.moments())
     raw = np.asarray(traj.values[0]) * std + mean  # [T, E], one value per env
-    _, _, last = trainer._values(rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms)
+    _, _, last = jax.jit(trainer._values)(rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms)
     v_next = np.concatenate([raw[1:], np.asarray(last[0])[None]], 0)
     done = np.asarray(traj.terminated | traj.truncated, np.float32)[..., None]
     N = trainer.n_agents
@@ -304,10 +310,10 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     np.testing.assert_allclose(targets[0]["adv"], adv, rtol=1e-4, atol=1e-4)
 
     # --- the actor gradient by hand, on the whole rollout as one minibatch
-    seq, critic_h = trainer._batch(traj, targets)
+    seq, critic_h = jax.jit(trainer._batch)(traj, targets)
     mb = dict(seq, critic_h=critic_h)
     coef = trainer.coefficients(hyper, rs2.update)
-    grads, _ = trainer._grads(rs2.params, mb, coef, hyper)
+    grads, _ = jax.jit(trainer._grads)(rs2.params, mb, coef, hyper)
 
     def ppo_loss(actor_params):
         L, S = mb["valid"].shape
