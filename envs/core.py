@@ -114,25 +114,44 @@ def _unrolled_matches(partitionable: bool, impl: str) -> bool:
     return bool(same)
 
 
+def _is_typed(key) -> bool:
+    return jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
+
+
 def _use_unrolled(key) -> bool:
-    if not (key.shape == (2,) and key.dtype == jnp.uint32):
-        return False  # a typed key, or a batch of keys
+    if _is_typed(key):
+        if key.shape != () or str(jax.random.key_impl(key)) != "threefry2x32":
+            return False
+    elif not (key.shape == (2,) and key.dtype == jnp.uint32):
+        return False  # a batch of keys
     return _unrolled_matches(
         bool(jax.config.jax_threefry_partitionable), str(jax.config.jax_default_prng_impl)
     )
 
 
 def split(key: jax.Array, num: int = 2) -> jax.Array:
-    """``jax.random.split(key, num)``, with the hash fused into the caller's code."""
-    return _split_unrolled(key, num) if _use_unrolled(key) else jax.random.split(key, num)
+    """``jax.random.split(key, num)``, with the hash fused into the caller's code. Raw
+    ``uint32[2]`` keys and typed threefry keys (``jax.random.key``) both take the fast path."""
+    if not _use_unrolled(key):
+        return jax.random.split(key, num)
+    if _is_typed(key):
+        return jax.random.wrap_key_data(
+            _split_unrolled(jax.random.key_data(key), num), impl="threefry2x32")
+    return _split_unrolled(key, num)
 
 
 def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0,
             maxval: float = 1.0) -> jax.Array:
     """``jax.random.uniform(key, shape, minval=minval, maxval=maxval)`` in float32, with the
-    hash fused into the caller's code. ``minval`` and ``maxval`` are Python numbers."""
-    if _use_unrolled(key):
-        return _uniform_unrolled(key, tuple(shape), minval, maxval)
+    hash fused into the caller's code. ``minval`` and ``maxval`` are Python numbers; the
+    fast path is taken when ``maxval - minval`` is a power of two (e.g. ``[-1, 1]``)."""
+    width = float(maxval) - float(minval)
+    # Only when the width is a power of two is ``floats * width + minval`` rounded the same
+    # with and without a fused multiply-add, so only then is the result bit-for-bit.
+    exact = width > 0 and np.log2(width).is_integer()
+    if exact and _use_unrolled(key):
+        data = jax.random.key_data(key) if _is_typed(key) else key
+        return _uniform_unrolled(data, tuple(shape), minval, maxval)
     return jax.random.uniform(key, shape, minval=minval, maxval=maxval)
 
 
