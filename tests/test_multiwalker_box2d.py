@@ -13,7 +13,8 @@ figure is written down here, each comparison is between the two engines' outputs
 * Random actions: episode length (median and mean) and team return of i.i.d. U(-1, 1) actions
   over the same number of episodes in both engines, each capped at the same number of steps,
   agree within a band of 3 bootstrap standard errors of the difference plus a model
-  tolerance.
+  tolerance (5 % of Box2D's median, 10 % of its mean, 0.5 team reward). Ground friction 0.3
+  instead of 2.5, or motor torque 30 instead of 80, fails this band at 256 episodes.
 
 Step alignment: the fork's ``reset`` runs one zero-action step with the legs created off their
 anchors, and Box2D's *next* step snaps them in; our reset starts from the state after that snap
@@ -200,9 +201,9 @@ def _compare_random(n_episodes: int, max_steps: int):
     rng = np.random.default_rng(0)
     # (statistic, model tolerance): relative for lengths, absolute for the team return.
     checks = {
-        "median length": (lengths, ref["length"], np.median, 0.10 * np.median(ref["length"])),
-        "mean length": (lengths, ref["length"], np.mean, 0.15 * np.mean(ref["length"])),
-        "team return": (returns, ref["team_return"], np.mean, 1.0),
+        "median length": (lengths, ref["length"], np.median, 0.05 * np.median(ref["length"])),
+        "mean length": (lengths, ref["length"], np.mean, 0.10 * np.mean(ref["length"])),
+        "team return": (returns, ref["team_return"], np.mean, 0.5),
     }
     report, bad = {}, []
     for name, (ours, theirs, stat, tol) in checks.items():

@@ -1,4 +1,14 @@
-"""Multiwalker checked against a real engine: the same scene in brax's generalized pipeline.
+"""Multiwalker in brax's generalized pipeline: a record of an engine that could not hold the scene.
+
+The reference engine for Multiwalker is Box2D 2.3.10, the engine of the authors' fork:
+``tests/box2d_multiwalker.py`` re-creates the fork's scene and ``tests/test_multiwalker_box2d.py``
+compares our env with it (zero-action fall, package rest height, random-action episodes). The
+brax scene below was the first attempt at an engine check; it does not reproduce the fork
+(the package drops after about 115 steps under the hold controller, hulls sink into the ground),
+so its tests stay ``xfail`` and slow, kept only to show what brax does on this scene. It also
+omits the fork's hip reference angles (pybox2d sets each hip joint's ``referenceAngle`` to the
+legs' creation tilt of -/+0.05 rad). Do not read a pass or fail here as a statement about our
+env.
 
 The reference scene is built here for the tests only (MJCF, x-z plane, hinge axes along -y so
 that angles are counter-clockwise as in Box2D): per walker a hull on two slide joints and a
@@ -186,7 +196,8 @@ def scene():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="brax scene not yet faithful: package drops at ~115 steps", strict=False)
+@pytest.mark.xfail(reason="brax scene not faithful (package drops at ~115 steps); "
+                   "Box2D is the reference: test_multiwalker_box2d.py", strict=False)
 def test_package_rest_height_matches_engine(scene):
     env, p, sys, s0 = scene
     ref = jax.jit(functools.partial(rollout_reference, sys, p, policy=_hold, steps=500))(s0)
@@ -196,7 +207,8 @@ def test_package_rest_height_matches_engine(scene):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="brax scene not yet faithful: hull sinks into the ground", strict=False)
+@pytest.mark.xfail(reason="brax scene not faithful (hull sinks into the ground); "
+                   "Box2D is the reference: test_multiwalker_box2d.py", strict=False)
 def test_zero_action_fall_step_matches_engine(scene):
     env, p, sys, _ = scene
     _, s0 = env.reset(jax.random.PRNGKey(0), p)
