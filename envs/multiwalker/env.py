@@ -65,6 +65,11 @@ How this differs from Box2D (the fork's physics), every known way:
   observation noise. Step counts are one lower than the fork's (its snap step is our reset).
 * Ground contact flags and fall / drop detection use a distance test (``contact_tol``)
   after the step, instead of Box2D's BeginContact callbacks.
+* Hip angle reference: the fork creates its legs tilted by +-0.05 rad, and Box2D measures a
+  revolute joint's angle from the bodies' angles at creation, so the fork's observed hip
+  angle and its hip limits are offset by -+0.05 rad from the true leg angle. Here the hip
+  angle is the true leg angle; at a given standing pose the hulls sit about 2.5 cm higher
+  than in Box2D (found by the Box2D comparison in ``tests/test_multiwalker_box2d.py``).
 * Lidar and observation as the fork; the one-hot id has the fork's 40 slots.
 """
 
