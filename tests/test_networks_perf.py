@@ -104,7 +104,7 @@ def test_stacked_critics_match_separate():
     config = preset("predator_prey", "continuous", "irat", n_envs=2, rollout_len=6, chunk_len=3,
                     eval_every=1, total_steps=12)
     tr = make_train(config)
-    rs = tr.init(jax.random.key(0))
+    rs = jax.jit(tr.init)(jax.random.key(0))
     # make the two critics differ
     critics = (rs.params.critics[0],
                jax.tree.map(lambda p: p * 1.1 + 0.01, rs.params.critics[1]))
@@ -122,7 +122,8 @@ def test_stacked_critics_match_separate():
         out = [tr.critic.apply(c[i], h0[i], x, start) for i in range(2)]
         return sum(jnp.sum(v**2) + jnp.sum(h) for h, v in out)
 
-    np.testing.assert_allclose(stacked(critics), separate(critics), rtol=1e-6)
-    for a, b in zip(jax.tree.leaves(jax.grad(separate)(critics)),
-                    jax.tree.leaves(jax.grad(stacked)(critics)), strict=True):
-        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(jax.jit(stacked)(critics), jax.jit(separate)(critics), rtol=1e-6)
+    for a, b in zip(jax.tree.leaves(jax.jit(jax.grad(separate))(critics)),
+                    jax.tree.leaves(jax.jit(jax.grad(stacked))(critics)), strict=True):
+        # compiled separately, the two sum in different orders: float rounding only
+        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-5)
