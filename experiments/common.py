@@ -106,6 +106,14 @@ def check_seeds(seeds: int):
         raise UsageError(f"--seeds must be a positive integer, got {seeds}")
 
 
+def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:
+    """The config and seeds a run folder's ``config.json`` recorded."""
+    saved = json.loads((Path(out) / "config.json").read_text())
+    fields = dict(saved["config"])
+    fields["env_overrides"] = tuple(tuple(x) for x in fields.get("env_overrides", ()))
+    return TrainConfig(**fields), list(saved["seeds"])
+
+
 def versions() -> dict:
     import flax
     import optax

@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -54,11 +53,8 @@ def main(argv=None) -> int:
         ckpt = common.latest_checkpoint(run_dir)
         if ckpt is None:
             raise common.UsageError(f"{str(run_dir)!r} has no checkpoint to render")
-        saved = json.loads((run_dir / "config.json").read_text())
-        fields = saved["config"]
-        fields["env_overrides"] = tuple(tuple(x) for x in fields.get("env_overrides", ()))
-        config = common.TrainConfig(**fields)
-        n_seeds = len(saved["seeds"])
+        config, seeds = common.load_run_config(run_dir)
+        n_seeds = len(seeds)
         if not 0 <= args.seed_index < n_seeds:
             raise common.UsageError(f"--seed-index {args.seed_index} out of range 0..{n_seeds - 1}")
     except common.UsageError as e:

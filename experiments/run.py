@@ -12,7 +12,6 @@ The folder holds config.json, metrics.csv (one row per seed per evaluation), sum
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -37,11 +36,7 @@ def main(argv=None) -> int:
             out = Path(args.resume)
             if not (out / "config.json").exists():
                 raise common.UsageError(f"--resume {args.resume!r}: no config.json there")
-            saved = json.loads((out / "config.json").read_text())
-            fields = saved["config"]
-            fields["env_overrides"] = tuple(tuple(x) for x in fields.get("env_overrides", ()))
-            config = common.TrainConfig(**fields)
-            seeds = saved["seeds"]
+            config, seeds = common.load_run_config(out)
             n_seeds, base = len(seeds), seeds[0]
         else:
             common.check_seeds(args.seeds)
