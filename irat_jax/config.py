@@ -242,6 +242,12 @@ class TrainConfig:
         return self.rollout_len if self.chunk_len <= 0 else min(self.chunk_len, self.rollout_len)
 
     @property
+    def n_sequences(self) -> int:
+        """Training sequences per rollout: its ``n_envs * rollout_len`` steps, env after env,
+        cut into chunks of ``chunk`` steps (the last one padded if they do not divide)."""
+        return -(-self.n_envs * self.rollout_len // self.chunk)
+
+    @property
     def method_spec(self) -> Method:
         return get_method(self.method)
 
@@ -310,11 +316,11 @@ class TrainConfig:
                 f"(eval_every={self.eval_every} updates x {self.steps_per_update} steps = "
                 f"{self.eval_every * self.steps_per_update} steps)"
             )
-        n_chunks = -(-self.rollout_len // self.chunk)
-        if (self.n_envs * n_chunks) % self.n_minibatches:
+        if self.n_sequences % self.n_minibatches:
             raise ValueError(
-                f"n_minibatches={self.n_minibatches} must divide the {self.n_envs * n_chunks} "
-                f"(env, chunk) sequences of a rollout"
+                f"n_minibatches={self.n_minibatches} must divide the {self.n_sequences} "
+                f"training sequences of a rollout ({self.n_envs} envs x {self.rollout_len} "
+                f"steps in chunks of {self.chunk})"
             )
 
 

@@ -3,7 +3,8 @@
 Both share one trunk: ``LayerNorm(x) -> Dense(64) -> act -> LayerNorm -> Dense(64) -> act ->
 LayerNorm -> GRU(64) -> LayerNorm``. Weights use orthogonal initialisation (gain 5/3 for Tanh,
 sqrt(2) for ReLU; 1 for the GRU), biases zero. The actor head has gain 0.01; the critic head
-gain 1. The GRU state is zeroed where an episode starts (``start`` flags).
+gain 1. The GRU state is reset where a ``start`` flag is set: to zero (an episode starts) or,
+in training, to a given state (``h_reset``: the state the rollout had at that step).
 
 Distributions are distrax: ``Categorical`` over 5 actions, or an independent Normal per action
 dimension whose log-std is ``tanh(Dense(h))`` (state-dependent, as the reference) or a learned
@@ -37,8 +38,9 @@ def _split3(a):
     return a[..., :H], a[..., H : 2 * H], a[..., 2 * H :]
 
 
-def _gru_forward(w_h, b_h, xs, start, h0):
-    """The GRU time loop. ``xs`` = the input projections ``(x_r, x_z, x_n)``, each ``[T, B, H]``.
+def _gru_forward(w_h, b_h, xs, start, h_reset, h0):
+    """The GRU time loop. ``xs`` = the input projections ``(x_r, x_z, x_n)``, each ``[T, B, H]``;
+    where ``start [T, B]`` is set, the state is replaced by ``h_reset [T, B, H]`` first.
 
     Every gate has its own arrays and its own ``[H, H]`` recurrent matmul: XLA's CPU loop
     fusions run several times slower when they read column slices of one ``[B, 3H]`` array,
@@ -47,36 +49,43 @@ def _gru_forward(w_h, b_h, xs, start, h0):
     br, bz, bn = _split3(b_h)
 
     def step(h, inputs):
-        xr, xz, xn, st = inputs
-        h = jnp.where(st[:, None], 0.0, h)
+        xr, xz, xn, st, hr = inputs
+        h = jnp.where(st[:, None], hr, h)
         r = _sigmoid(xr + (h @ wr + br))
         z = _sigmoid(xz + (h @ wz + bz))
         n = jnp.tanh(xn + r * (h @ wn + bn))
         h = (1.0 - z) * n + z * h
         return h, h
 
-    return jax.lax.scan(step, h0, (*xs, start))
+    return jax.lax.scan(step, h0, (*xs, start, h_reset))
 
 
-@jax.custom_vjp
-def gru_scan(w_h, b_h, xs, start, h0):
+def gru_scan(w_h, b_h, xs, start, h0, h_reset=None):
     """``h_T, y [T, B, H]`` of the GRU recurrence (see :class:`GRU`) over the input projections
-    ``xs = (x_r, x_z, x_n)`` with episode-start resets.
+    ``xs = (x_r, x_z, x_n)``. Where ``start [T, B]`` is set the state is first reset, to zero
+    by default, or to ``h_reset [T, B, H]`` (data: no gradient flows into it or across it).
 
     Its gradient (:func:`_gru_bwd`) is hand-written: the gates of every step are recomputed
     from the outputs outside any loop (a few matmuls over all ``T * B`` rows), which leaves a
     backward time loop that is linear in the state's gradient: per step one add, three
     products, three ``[H, H]`` matmuls. The weight gradients are again matmuls over all steps."""
-    return _gru_forward(w_h, b_h, xs, start, h0)
+    if h_reset is None:
+        h_reset = jnp.zeros(start.shape + h0.shape[-1:], h0.dtype)
+    return _gru(w_h, b_h, xs, start, h_reset, h0)
 
 
-def _gru_fwd(w_h, b_h, xs, start, h0):
+@jax.custom_vjp
+def _gru(w_h, b_h, xs, start, h_reset, h0):
+    return _gru_forward(w_h, b_h, xs, start, h_reset, h0)
+
+
+def _gru_fwd(w_h, b_h, xs, start, h_reset, h0):
     wr, wz, wn = _split3(w_h)
     br, bz, bn = _split3(b_h)
 
     def step(h, inputs):
-        xr, xz, xn, st = inputs
-        hp = jnp.where(st[:, None], 0.0, h)
+        xr, xz, xn, st, hr = inputs
+        hp = jnp.where(st[:, None], hr, h)
         hn = hp @ wn + bn
         r = _sigmoid(xr + (hp @ wr + br))
         z = _sigmoid(xz + (hp @ wz + bz))
@@ -85,7 +94,7 @@ def _gru_fwd(w_h, b_h, xs, start, h0):
         c_n = (1.0 - z) * (1.0 - n * n)
         return h, (h, hp, c_n * hn * (r * (1.0 - r)), (hp - n) * (z * (1.0 - z)), c_n, c_n * r, z)
 
-    h, (ys, *res) = jax.lax.scan(step, h0, (*xs, start))
+    h, (ys, *res) = jax.lax.scan(step, h0, (*xs, start, h_reset))
     return (h, ys), (w_h, start, res)
 
 
@@ -107,18 +116,19 @@ def _gru_bwd(saved, cotangents):
     db = lambda d: jnp.sum(d, axis=(0, 1))
     dw_h = jnp.concatenate([dw(da_r), dw(da_z), dw(d_hn)], axis=1)
     db_h = jnp.concatenate([db(da_r), db(da_z), db(d_hn)])
-    return dw_h, db_h, (da_r, da_z, da_n), None, dh0
+    return dw_h, db_h, (da_r, da_z, da_n), None, None, dh0
 
 
-gru_scan.defvjp(_gru_fwd, _gru_bwd)
+_gru.defvjp(_gru_fwd, _gru_bwd)
 
 
 class GRU(nn.Module):
     """One GRU layer (PyTorch's gate equations) stepped over time with episode-start resets.
 
-    Inputs ``x [T, B, F]``, ``start [T, B]``, ``h0 [B, H]``. The input projections of all steps
-    are one matmul outside the time loop; inside it only the recurrent matmuls remain (the loop
-    is what bounds speed on a CPU):
+    Inputs ``x [T, B, F]``, ``start [T, B]``, ``h0 [B, H]`` and optionally ``h_reset [T, B, H]``,
+    the state to restart from where ``start`` is set (zero by default). The input projections
+    of all steps are one matmul outside the time loop; inside it only the recurrent matmuls
+    remain (the loop is what bounds speed on a CPU):
 
         r = sigmoid(W_ir x + b_ir + W_hr h + b_hr),  z = sigmoid(W_iz x + b_iz + W_hz h + b_hz)
         n = tanh(W_in x + b_in + r * (W_hn h + b_hn)),  h' = (1 - z) * n + z * h
@@ -127,7 +137,7 @@ class GRU(nn.Module):
     hidden: int
 
     @nn.compact
-    def __call__(self, h0, x, start):
+    def __call__(self, h0, x, start, h_reset=None):
         H = self.hidden
         w_i = self.param("w_i", ortho(1.0), (x.shape[-1], 3 * H))
         w_h = self.param("w_h", ortho(1.0), (H, 3 * H))
@@ -135,17 +145,19 @@ class GRU(nn.Module):
         b_h = self.param("b_h", nn.initializers.zeros, (3 * H,))
         # One matmul per gate: three separate [T, B, H] arrays for the time loop.
         xs = tuple(x @ w + b for w, b in zip(_split3(w_i), _split3(b_i), strict=True))
-        return gru_scan(w_h, b_h, xs, start, h0)
+        return gru_scan(w_h, b_h, xs, start, h0, h_reset)
 
 
-def gru_reference(w_h, b_h, xi, start, h0):
+def gru_reference(w_h, b_h, xi, start, h0, h_reset=None):
     """The plain recurrence on ``xi [T, B, 3H]`` (one fused ``[H, 3H]`` matmul, JAX's own
-    gradient): what :func:`gru_scan` must equal."""
+    gradient, resets through ``stop_gradient``): what :func:`gru_scan` must equal."""
     H = w_h.shape[0]
+    if h_reset is None:
+        h_reset = jnp.zeros(start.shape + (H,), h0.dtype)
 
     def step(h, inputs):
-        xt, st = inputs
-        h = jnp.where(st[:, None], 0.0, h)
+        xt, st, hr = inputs
+        h = jnp.where(st[:, None], jax.lax.stop_gradient(hr), h)
         hh = h @ w_h + b_h
         rz = _sigmoid(xt[:, : 2 * H] + hh[:, : 2 * H])
         r, z = rz[:, :H], rz[:, H:]
@@ -153,7 +165,7 @@ def gru_reference(w_h, b_h, xi, start, h0):
         h = (1.0 - z) * n + z * h
         return h, h
 
-    return jax.lax.scan(step, h0, (xi, start))
+    return jax.lax.scan(step, h0, (xi, start, h_reset))
 
 
 class Trunk(nn.Module):
@@ -161,13 +173,13 @@ class Trunk(nn.Module):
     activation: str
 
     @nn.compact
-    def __call__(self, h0, x, start):
+    def __call__(self, h0, x, start, h_reset=None):
         act, gain = ACT[self.activation]
         x = nn.LayerNorm()(x)
         for _ in range(2):
             x = nn.Dense(self.hidden, kernel_init=ortho(gain), bias_init=nn.initializers.zeros)(x)
             x = nn.LayerNorm()(act(x))
-        h, y = GRU(self.hidden)(h0, x, start)
+        h, y = GRU(self.hidden)(h0, x, start, h_reset)
         return h, nn.LayerNorm()(y)
 
 
@@ -182,8 +194,8 @@ class Actor(nn.Module):
     log_std: str = "state"
 
     @nn.compact
-    def __call__(self, h0, x, start):
-        h, y = Trunk(self.hidden, self.activation)(h0, x, start)
+    def __call__(self, h0, x, start, h_reset=None):
+        h, y = Trunk(self.hidden, self.activation)(h0, x, start, h_reset)
         head = lambda name: nn.Dense(
             self.action_dim, kernel_init=ortho(0.01), bias_init=nn.initializers.zeros, name=name
         )
@@ -206,8 +218,8 @@ class Critic(nn.Module):
     activation: str = "tanh"
 
     @nn.compact
-    def __call__(self, h0, x, start):
-        h, y = Trunk(self.hidden, self.activation)(h0, x, start)
+    def __call__(self, h0, x, start, h_reset=None):
+        h, y = Trunk(self.hidden, self.activation)(h0, x, start, h_reset)
         value = nn.Dense(1, kernel_init=ortho(1.0), bias_init=nn.initializers.zeros, name="head")(y)
         return h, value[..., 0]
 

@@ -138,18 +138,22 @@ class Trainer:
         return jax.vmap(self.actor.apply, in_axes=(0, 0, None, None))(actor_params, h, x, start)
 
     def _apply_critics(self, critic_params, inputs):
-        """Every critic on its ``(h0, x, start)``: lists of final states and values. The critics
-        that read the global state share their input, so they are stacked and applied with one
-        ``vmap`` (one time loop instead of one per critic), like the actors."""
+        """Every critic on its ``(h0, x, start[, h_reset])``: lists of final states and values.
+        The critics that read the global state share ``x`` and ``start``, so they are stacked
+        and applied with one ``vmap`` (one time loop instead of one per critic), like the
+        actors."""
         n = len(critic_params)
         hs, vs = [None] * n, [None] * n
         shared = [i for i, local in enumerate(self.critic_local) if not local]
         if len(shared) > 1:
             stack = lambda *x: jnp.stack(x)
-            h, v = jax.vmap(self.critic.apply, in_axes=(0, 0, None, None))(
-                jax.tree.map(stack, *(critic_params[i] for i in shared)),
-                jnp.stack([inputs[i][0] for i in shared]), *inputs[shared[0]][1:],
-            )
+            own = [inputs[i][:1] + inputs[i][3:] for i in shared]  # per-critic states
+            h, v = jax.vmap(
+                lambda p, h0, x, st, *hr: self.critic.apply(p, h0, x, st, *hr),
+                in_axes=(0, 0, None, None) + (0,) * (len(own[0]) - 1),
+            )(jax.tree.map(stack, *(critic_params[i] for i in shared)),
+              jnp.stack([o[0] for o in own]), *inputs[shared[0]][1:3],
+              *(jnp.stack(x) for x in list(zip(*own, strict=True))[1:]))
             for j, i in enumerate(shared):
                 hs[i], vs[i] = h[j], v[j]
         for i in range(n):
@@ -336,48 +340,84 @@ class Trainer:
         return rs.replace(params=params, value_norms=tuple(norms)), out, weights
 
     # ------------------------------------------------------------------ batches
-    def _chunk(self, x, pad_value=0):
-        """``[T, E, ...]`` -> ``[L, C*E, ...]``: time padded to ``C*L`` and cut into chunks."""
+    def _sequences(self, x, pad_value=0):
+        """``[T, E, ...]`` -> ``[L, S, ...]``: the rollout env after env (``E * T`` steps), cut
+        into ``S`` chunks of ``L`` steps, the last one padded with ``pad_value`` if needed.
+
+        This is the reference's recurrent batch layout: a chunk may run from the end of one
+        env's rollout into the start of the next; the GRU restarts there from the next env's
+        stored state (``reset``), so no step is wasted on padding and every step sees the
+        hidden state it would see in a chunk of its own env."""
         c = self.config
-        L = c.chunk
-        n_chunks = -(-c.rollout_len // L)
-        pad = n_chunks * L - c.rollout_len
+        L, S = c.chunk, c.n_sequences
+        x = jnp.swapaxes(x, 0, 1)
+        x = x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:])
+        pad = S * L - x.shape[0]
         if pad:
             x = jnp.concatenate([x, jnp.full((pad,) + x.shape[1:], pad_value, x.dtype)], axis=0)
-        x = x.reshape((n_chunks, L) + x.shape[1:])
-        x = jnp.swapaxes(x, 0, 1)
-        return x.reshape((L, n_chunks * x.shape[2]) + x.shape[3:])
-
-    def _chunk_starts(self, x):
-        """Hidden state at the first step of each chunk: ``[T, ...]`` -> ``[C, ...]``."""
-        return x[:: self.config.chunk]
+        return jnp.swapaxes(x.reshape((S, L) + x.shape[1:]), 0, 1)
 
     def _batch(self, traj: Transition, targets):
-        """The rollout as training sequences: every leaf ``[L, S, ...]`` with ``S`` = (chunk,
-        env) sequences, except the chunks' initial hidden states: actors ``[K, S, N, H]``,
-        critics ``[S, H]`` (global input) or ``[S, N, H]`` (local input)."""
+        """The rollout as training sequences: every leaf ``[L, S, ...]``.
+
+        ``reset`` marks the steps where every GRU restarts from a stored state instead of
+        carrying its own: episode starts (state zero), the first step of each env's rollout
+        and of each chunk (the state the rollout had there). ``actor_h [L, S, N, K, H]`` and
+        ``critic_h`` (per critic ``[L, S, H]``, or ``[L, S, N, H]`` for local input) hold
+        those states; they are data, as the reference's stored ``rnn_states``."""
         c = self.config
-        E, N, K = c.n_envs, self.n_agents, self.K
+        T, E, N, K = c.rollout_len, c.n_envs, self.n_agents, self.K
         rows = lambda x: x.reshape(x.shape[:1] + (E, N) + x.shape[2:])  # [T, E*N, ...]
         actor_last = lambda x: rows(jnp.moveaxis(x, 1, 2))  # [T, K, E*N, ...] -> [T, E, N, K, ...]
-        act_h = jnp.moveaxis(self._chunk_starts(traj.actor_h), 1, 0)  # [K, C, E*N, H]
-        seq = {
-            "obs": self._chunk(traj.obs),
-            "start": self._chunk(traj.start, True),
-            "valid": self._chunk(jnp.ones((c.rollout_len, E), jnp.float32)),
-            "action": self._chunk(rows(traj.action)),
-            "logp": self._chunk(actor_last(traj.logp)),  # [L, S, N, K]
-            "dist": jax.tree.map(lambda x: self._chunk(actor_last(x)), traj.dist),
-            "targets": [{k: self._chunk(v) for k, v in t.items()} for t in targets],
-            "actor_h": act_h.reshape((K, -1, N, c.hidden)),
-        }
-        n_seq = seq["valid"].shape[1]
-        chex.assert_shape(seq["actor_h"], (K, n_seq, N, c.hidden))
-        critic_h = tuple(
-            self._chunk_starts(h).reshape((-1, N, c.hidden) if lc else (-1, c.hidden))
+        zero_at = lambda start, h: jnp.where(start[..., None], 0.0, h)
+        start_rows = jnp.repeat(traj.start, N, axis=1)  # [T, E*N]
+        actor_h = zero_at(start_rows[:, None], traj.actor_h)  # [T, K, E*N, H]
+        critic_h = [
+            self._sequences(zero_at(self._critic_start(traj.start, lc), h).reshape(
+                (T, E, N, c.hidden) if lc else (T, E, c.hidden)))
             for h, lc in zip(traj.critic_h, self.critic_local, strict=True)
+        ]
+        first = jnp.zeros((T, E), bool).at[0].set(True)
+        reset = self._sequences(traj.start | first, True).at[0].set(True)
+        seq = {
+            "obs": self._sequences(traj.obs),
+            "reset": reset,
+            "valid": self._sequences(jnp.ones((T, E), jnp.float32)),
+            "action": self._sequences(rows(traj.action)),
+            "logp": self._sequences(actor_last(traj.logp)),  # [L, S, N, K]
+            "dist": jax.tree.map(lambda x: self._sequences(actor_last(x)), traj.dist),
+            "targets": [{k: self._sequences(v) for k, v in t.items()} for t in targets],
+            "actor_h": self._sequences(actor_last(actor_h)),  # [L, S, N, K, H]
+            "critic_h": critic_h,
+        }
+        chex.assert_shape(seq["actor_h"], (c.chunk, c.n_sequences, N, K, c.hidden))
+        return seq
+
+    def _actor_dists(self, actor_params, mb):
+        """Every actor over the minibatch's sequences: dist leaves ``[K, L, S, N, ...]``."""
+        L, S, N = mb["valid"].shape[0], mb["valid"].shape[1], self.n_agents
+        h_reset = jnp.moveaxis(mb["actor_h"], 3, 0).reshape(self.K, L, S * N, -1)
+        _, dist = jax.vmap(self.actor.apply, in_axes=(0, 0, None, None, 0))(
+            actor_params, jnp.zeros_like(h_reset[:, 0]), mb["obs"].reshape(L, S * N, -1),
+            jnp.repeat(mb["reset"], N, axis=1), h_reset,
         )
-        return seq, critic_h
+        return jax.tree.map(lambda x: x.reshape((self.K, L, S, N) + x.shape[3:]), dist)
+
+    def _critic_values(self, critic_params, mb):
+        """Every critic over the minibatch's sequences: per critic ``[L, S, N]`` values."""
+        c = self.config
+        L, S, N = mb["valid"].shape[0], mb["valid"].shape[1], self.n_agents
+        reset_rows = jnp.repeat(mb["reset"], N, axis=1)
+        inputs = [
+            (jnp.zeros((S * N if local else S, c.hidden)),
+             mb["obs"].reshape(L, S * N, -1) if local else mb["obs"].reshape(L, S, -1),
+             reset_rows if local else mb["reset"],
+             mb["critic_h"][i].reshape(L, -1, c.hidden))
+            for i, local in enumerate(self.critic_local)
+        ]
+        _, values = self._apply_critics(critic_params, inputs)
+        return [jnp.broadcast_to(v.reshape(L, S, N) if local else v[..., None], (L, S, N))
+                for v, local in zip(values, self.critic_local, strict=True)]
 
     # ------------------------------------------------------------------ losses
     def _loss(self, params: Params, mb, coef, hyper):
@@ -387,12 +427,7 @@ class Trainer:
         L, S, N = mb["valid"].shape[0], mb["valid"].shape[1], self.n_agents
         valid = jnp.broadcast_to(mb["valid"][..., None], (L, S, N))
         mean = lambda x: losses.masked_mean(x, valid)
-        start_rows = jnp.repeat(mb["start"], N, axis=1)
-        _, dist = self._apply_actors(
-            params.actors, mb["actor_h"].reshape(self.K, S * N, -1),
-            mb["obs"].reshape(L, S * N, -1), start_rows,
-        )
-        dist = jax.tree.map(lambda x: x.reshape((self.K, L, S, N) + x.shape[3:]), dist)
+        dist = self._actor_dists(params.actors, mb)
         action = mb["action"]
         logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
         ent = jax.vmap(nets.entropy, in_axes=(0, None))(dist, self.discrete)
@@ -453,18 +488,10 @@ class Trainer:
                          "pi_T/entropy"):
                 metrics[name] = zero
 
-        critic_in = [
-            (mb["critic_h"][i].reshape(-1, c.hidden),
-             mb["obs"].reshape(L, S * N, -1) if local else mb["obs"].reshape(L, S, -1),
-             start_rows if local else mb["start"])
-            for i, local in enumerate(self.critic_local)
-        ]
-        _, critic_values = self._apply_critics(params.critics, critic_in)
-        for i, (stream, local) in enumerate(zip(self.streams, self.critic_local, strict=True)):
+        critic_values = self._critic_values(params.critics, mb)
+        for i, stream in enumerate(self.streams):
             t = mb["targets"][i]
             v = critic_values[i]
-            v = v[..., None] if not local else v.reshape(L, S, N)
-            v = jnp.broadcast_to(v, (L, S, N))
             vl = mean(losses.clipped_value_loss(v, t["value_old"], t["target"], hyper.value_clip,
                                                 c.huber_delta))
             out[f"value/{stream}"] = vl
@@ -520,20 +547,21 @@ class Trainer:
         coef = self.coefficients(hyper, rs.update)
         rs, traj, rollout_stats = self._rollout(rs)
         rs, targets, weights = self._targets(rs, traj, hyper)
-        seq, critic_h = self._batch(traj, targets)
-        n_seq = seq["valid"].shape[1]
+        seq = self._batch(traj, targets)
+        n_seq = c.n_sequences
         mb_size = n_seq // c.n_minibatches
 
         def epoch(carry, key):
-            perm = jax.random.permutation(key, n_seq)
-            seq_p = jax.tree.map(lambda x: jnp.take(x, perm, axis=1), seq)
-            critic_h_p = tuple(jnp.take(h, perm, axis=0) for h in critic_h)
+            if c.n_minibatches > 1:  # one minibatch is the whole batch: order is irrelevant
+                perm = jax.random.permutation(key, n_seq)
+                seq_p = jax.tree.map(lambda x: jnp.take(x, perm, axis=1), seq)
+            else:
+                seq_p = seq
 
             def minibatch(carry, i):
                 params, opt_state = carry
-                sl = lambda x, axis: jax.lax.dynamic_slice_in_dim(x, i * mb_size, mb_size, axis)
-                mb = jax.tree.map(lambda x: sl(x, 1), seq_p)
-                mb["critic_h"] = tuple(sl(h, 0) for h in critic_h_p)
+                mb = jax.tree.map(
+                    lambda x: jax.lax.dynamic_slice_in_dim(x, i * mb_size, mb_size, 1), seq_p)
                 grads, metrics = self._grads(params, mb, coef, hyper)
                 grads, actor_norm, critic_norms = self._clip_grads(grads)
                 updates, opt_state = self.optimizer.update(grads, opt_state, params)

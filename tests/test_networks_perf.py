@@ -33,7 +33,8 @@ def _loss(gru, d):
     return f
 
 
-_custom = lambda w_h, b_h, xi, start, h0: nets.gru_scan(w_h, b_h, nets._split3(xi), start, h0)
+def _custom(w_h, b_h, xi, start, h0, h_reset=None):
+    return nets.gru_scan(w_h, b_h, nets._split3(xi), start, h0, h_reset)
 
 
 @pytest.mark.parametrize("seed,reset_rate", [(0, 0.0), (1, 0.3), (2, 1.0)])
@@ -127,3 +128,30 @@ def test_stacked_critics_match_separate():
                     jax.tree.leaves(jax.jit(jax.grad(stacked))(critics)), strict=True):
         # compiled separately, the two sum in different orders: float rounding only
         np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-5)
+
+
+def test_gru_restarts_from_given_states():
+    """Where ``start`` is set and ``h_reset`` given, the recurrence restarts from that state:
+    the sequence equals a fresh run from ``h_reset[t]`` (no reset) beyond that step, and the
+    custom gradient equals autodiff with the restart states treated as data."""
+    d = _inputs(6, 0.0)
+    h_reset = jax.random.normal(jax.random.key(60), (T, B, H))
+    start = jnp.zeros((T, B), bool).at[3].set(True)
+    _, y = _custom(d["w_h"], d["b_h"], d["xi"], start, d["h0"], h_reset)
+    no_reset = jnp.zeros((T - 3, B), bool)
+    _, y_tail = nets.gru_reference(d["w_h"], d["b_h"], d["xi"][3:], no_reset, h_reset[3])
+    np.testing.assert_allclose(y[3:], y_tail, rtol=1e-5, atol=1e-6)
+    _, y_head = nets.gru_reference(d["w_h"], d["b_h"], d["xi"][:3], start[:3], d["h0"])
+    np.testing.assert_allclose(y[:3], y_head, rtol=1e-5, atol=1e-6)
+
+    d = _inputs(7, 0.3)
+    args = (d["w_h"], d["b_h"], d["xi"], d["h0"])
+
+    def loss(gru):
+        def f(w_h, b_h, xi, h0):
+            h, y = gru(w_h, b_h, xi, d["start"], h0, h_reset)
+            return jnp.sum(y * d["w_y"]) + jnp.sum(jnp.tanh(h) * d["w_last"])
+        return jax.jit(jax.grad(f, argnums=(0, 1, 2, 3)))
+
+    for a, b in zip(loss(nets.gru_reference)(*args), loss(_custom)(*args), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)

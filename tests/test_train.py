@@ -202,24 +202,48 @@ def test_popart_update_preserves_unnormalised_values(irat):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
 
 
-def test_training_chunks_start_from_the_rollout_hidden_states(irat):
-    """Each training sequence (chunk c of env e) starts from the hidden state every actor had
-    at step c * L of the rollout, for every agent (a regression test: the chunk starts were
-    once taken along the actor axis)."""
-    config, trainer, _ = irat
-    rs = trainer.init(jax.random.key(0))
-    rs, traj, _ = jax.jit(trainer._rollout)(rs)
-    rs, targets, _ = jax.jit(trainer._targets)(rs, traj, config.hyper())
-    # make the stored hidden states distinct per actor, step and row
-    traj = traj.replace(actor_h=jax.random.normal(jax.random.key(1), traj.actor_h.shape))
-    seq, _ = trainer._batch(traj, targets)
-    E, N, L = config.n_envs, trainer.n_agents, config.chunk
-    h = np.asarray(traj.actor_h)  # [T, K, E*N, H]
-    got = np.asarray(seq["actor_h"])  # [K, C*E, N, H]
-    for c in range(config.rollout_len // L):
+@pytest.mark.parametrize("scenario,method", [("predator_prey", "irat"),
+                                             ("attack", "multi_critic")])
+def test_training_sequences_replay_the_rollout(scenario, method):
+    """With the rollout's parameters, the training forward pass over the chunked batch gives
+    back, at every step, the distributions and values the rollout stored. The layout makes
+    this a real test: 2 envs x 7 steps in chunks of 3, so chunks run from one env into the
+    next and the last is padded; episodes of 5 steps end inside a rollout; the second rollout
+    starts mid-episode, so its GRUs must restart from stored, non-zero states. Global-state
+    critics (IRAT, stacked) and a local-observation critic (Multi-Critic) are both covered."""
+    T, E, L = 7, 2, 3
+    config = preset(scenario, "continuous", method, n_envs=E, rollout_len=T, chunk_len=L,
+                    eval_every=1, total_steps=2 * E * T, env_overrides=(("max_steps", 5),))
+    trainer = make_train(config)
+    hyper = config.hyper()
+    rs = trainer.init(jax.random.key(0), hyper)
+    for _ in range(2):  # the second rollout is checked
+        params = rs.params
+        rs, traj, _ = jax.jit(trainer._rollout)(rs)
+        rs_after, targets, _ = jax.jit(trainer._targets)(rs, traj, hyper)
+    assert bool(jnp.any(traj.start[1:])), "an episode should start inside the rollout"
+    seq = jax.jit(trainer._batch)(traj, targets)
+    dist = jax.jit(trainer._actor_dists)(params.actors, seq)
+    values = jax.jit(trainer._critic_values)(params.critics, seq)
+    assert config.n_sequences == 5 and seq["valid"].shape == (L, 5)
+
+    N, K = trainer.n_agents, trainer.K
+    stored_dist = [np.asarray(x).reshape(T, K, E, N, -1) for x in jax.tree.leaves(traj.dist)]
+    got_dist = [np.asarray(x) for x in jax.tree.leaves(dist)]  # [K, L, S, N, A]
+    for i, local in enumerate(trainer.critic_local):
+        stored = np.asarray(traj.values[i]).reshape(T, E, N if local else 1)
         for e in range(E):
-            for k in range(trainer.K):
-                np.testing.assert_array_equal(got[k, c * E + e], h[c * L, k, e * N:(e + 1) * N])
+            for t in range(T):
+                s_, l_ = divmod(e * T + t, L)  # env after env, cut every L steps
+                assert float(seq["valid"][l_, s_]) == 1.0
+                np.testing.assert_allclose(np.asarray(values[i])[l_, s_],
+                                           np.broadcast_to(stored[t, e], (N,)), atol=1e-5)
+                if i == 0:
+                    for got, want in zip(got_dist, stored_dist, strict=True):
+                        np.testing.assert_allclose(got[:, l_, s_], want[t, :, e], atol=1e-5)
+    assert float(seq["valid"][2, 4]) == 0.0  # the one padded step
+    # the check has teeth: the second rollout's first states are not zero
+    assert float(jnp.abs(traj.actor_h[0]).max()) > 1e-3
 
 
 def test_bad_config_errors_name_the_choices():
@@ -310,16 +334,16 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     np.testing.assert_allclose(targets[0]["adv"], adv, rtol=1e-4, atol=1e-4)
 
     # --- the actor gradient by hand, on the whole rollout as one minibatch
-    seq, critic_h = jax.jit(trainer._batch)(traj, targets)
-    mb = dict(seq, critic_h=critic_h)
+    mb = jax.jit(trainer._batch)(traj, targets)
     coef = trainer.coefficients(hyper, rs2.update)
     grads, _ = jax.jit(trainer._grads)(rs2.params, mb, coef, hyper)
 
     def ppo_loss(actor_params):
         L, S = mb["valid"].shape
-        _, dist = trainer.actor.apply(actor_params, mb["actor_h"][0].reshape(S * N, -1),
+        _, dist = trainer.actor.apply(actor_params, jnp.zeros((S * N, config.hidden)),
                                       mb["obs"].reshape(L, S * N, -1),
-                                      jnp.repeat(mb["start"], N, axis=1))
+                                      jnp.repeat(mb["reset"], N, axis=1),
+                                      mb["actor_h"][..., 0, :].reshape(L, S * N, -1))
         d = distrax.Categorical(logits=dist.a.reshape(L, S, N, -1))
         ratio = jnp.exp(d.log_prob(mb["action"]) - mb["logp"][..., 0])
         a = mb["targets"][0]["adv"]
