@@ -126,7 +126,24 @@ def versions() -> dict:
         project = "unknown"
     return {"jax": jax.__version__, "jaxlib": jax.lib.__version__ if hasattr(jax, "lib") else "",
             "flax": flax.__version__, "optax": optax.__version__, "irat_jax": project,
+            "commit": source_commit(),
             "python": sys.version.split()[0], "backend": jax.default_backend()}
+
+
+def source_commit() -> str:
+    """The git commit of the code that runs (``+dirty`` if its tracked files differ from it),
+    or ``"unknown"`` outside a git checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        run = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True,
+                                        timeout=10, check=True).stdout.strip()
+        commit = run("rev-parse", "HEAD")
+        dirty = run("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return commit + ("+dirty" if dirty else "")
 
 
 # ----------------------------------------------------------------------------- files

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import subprocess
 from pathlib import Path
 
 import jax
@@ -47,6 +48,10 @@ def test_run_writes_every_file(finished):
     saved = json.loads((finished / "config.json").read_text())
     assert saved["config"]["scenario"] == "attack" and saved["config"]["n_envs"] == 2
     assert saved["versions"]["jax"] == jax.__version__
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
+                          capture_output=True, text=True)
+    want = head.stdout.strip() if head.returncode == 0 else "unknown"
+    assert saved["versions"]["commit"].split("+")[0] == want
     summary = json.loads((finished / "summary.json").read_text())
     team = summary["metrics"]["eval/team_return"]
     final = [float(r["eval/team_return"]) for r in rows if r["eval"] == "3"]
