@@ -343,68 +343,103 @@ def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=
     ``max_blocks`` stops after that many evaluation blocks of this call (as an interruption
     would; used by the resume test). ``env`` replaces the registered scenario.
     """
-    out = Path(out)
+    label = label or config.method
+    return run_group({label: config}, n_seeds, base_seed, {label: Path(out)}, resume=resume,
+                     quiet=quiet, checkpoint_every=checkpoint_every, echo=echo, env=env,
+                     max_blocks=max_blocks)[label]
+
+
+def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume=False,
+              quiet=False, checkpoint_every=1, echo=print, env=None,
+              max_blocks=None) -> dict:
+    """Several runs that share one compiled program (``TrainConfig.program_key``: IRAT and
+    its ablations, or IR/TR/RS/Transfer), ``n_seeds`` seeds each, trained side by side in one
+    vmapped program; each writes its own run folder ``outs[label]``, exactly as :func:`run`
+    would. Returns ``{label: summary}``. Resuming is for a single run only."""
+    labels = list(configs)
+    first = configs[labels[0]]
+    for name in labels[1:]:
+        if configs[name].program_key() != first.program_key():
+            raise UsageError(f"run {name!r} does not share a program with {labels[0]!r}; "
+                             f"only methods of one family can run together: irat and its "
+                             f"ablations, or ir, tr, rs and transfer")
+    if resume and len(labels) > 1:
+        raise UsageError("resuming is supported for one run at a time")
+    outs = {name: Path(outs[name]) for name in labels}
+    S, n_runs = n_seeds, len(labels) * n_seeds
     seeds = [base_seed + i for i in range(n_seeds)]
-    keys = jnp.stack([jax.random.key(s) for s in seeds])
+    rows_of = {name: slice(i * S, (i + 1) * S) for i, name in enumerate(labels)}
+    keys = jnp.stack([jax.random.key(s) for _ in labels for s in seeds])
+    hyper = jax.tree.map(lambda *x: np.asarray(x, np.float32),
+                         *(configs[name].hyper() for name in labels for _ in seeds))
     t_compile = time.perf_counter()
-    trainer, devices, sharding, init, block_fn, block = _program(config, n_seeds, env)
-    state, eval0 = init(jax.device_put(keys, sharding))
-    echo(f"compiled in {time.perf_counter() - t_compile:.1f}s; {n_seeds} seed(s) on "
+    trainer, devices, sharding, init, block_fn, block = _program(first.program_key(), n_runs,
+                                                                 env)
+    hyper = jax.device_put(hyper, sharding)
+    state, eval0 = init(jax.device_put(keys, sharding), hyper)
+    echo(f"compiled in {time.perf_counter() - t_compile:.1f}s; {n_runs} run(s) on "
          f"{len(devices)} {jax.default_backend()} device(s)")
     evals = {k: np.asarray(v)[:, None] for k, v in eval0.items()}
     train = None
     start_block = 0
 
     if resume:
+        out = outs[labels[0]]
         ckpt = latest_checkpoint(out)
         if ckpt is None:
             raise UsageError(f"--resume {str(out)!r}: no checkpoint found in {out}/checkpoints")
         # templates of the shapes saved at that block
         n_done = int(ckpt.name.split("_")[1])
-        t_shape = jax.eval_shape(block_fn, state)[1][0]
+        t_shape = jax.eval_shape(block_fn, state, hyper)[1][0]
         evals_t = {k: np.zeros((n_seeds, n_done + 1), np.float32) for k in evals}
-        train_t = {k: np.zeros((n_seeds, n_done * config.eval_every), np.float32)
+        train_t = {k: np.zeros((n_seeds, n_done * first.eval_every), np.float32)
                    for k in t_shape}
         state, evals, train, start_block = load_checkpoint(ckpt, state, evals_t, train_t)
         state = jax.device_put(state, sharding)
         evals = {k: np.asarray(v) for k, v in evals.items()}
         train = {k: np.asarray(v) for k, v in train.items()}
-        echo(f"resuming {out} from evaluation block {start_block}/{config.n_evals}")
+        echo(f"resuming {out} from evaluation block {start_block}/{first.n_evals}")
     else:
-        atomic_write(out / "config.json", json.dumps(
-            {"config": asdict(config), "seeds": seeds, "label": label,
-             "devices": [str(d) for d in devices], "versions": versions()},
-            indent=2, default=str))
+        for name in labels:
+            atomic_write(outs[name] / "config.json", json.dumps(
+                {"config": asdict(configs[name]), "seeds": seeds, "label": name,
+                 "devices": [str(d) for d in devices], "versions": versions()},
+                indent=2, default=str))
 
-    progress = Progress(config.n_updates, config.steps_per_update, n_seeds, quiet)
+    part = lambda tree, name: jax.tree.map(lambda x: x[rows_of[name]], tree)
+    progress = Progress(first.n_updates, first.steps_per_update, n_runs, quiet)
     t0 = time.perf_counter()
     status = "complete"
-    b = start_block
     try:
-        for b in range(start_block, config.n_evals):
+        for b in range(start_block, first.n_evals):
             if max_blocks is not None and b - start_block >= max_blocks:
                 status = "interrupted"
                 break
-            new_state, (tm, em) = block(state)
-            tm = {k: np.asarray(v)[:, 0] for k, v in tm.items()}  # [S, eval_every]
-            em = {k: np.asarray(v) for k, v in em.items()}  # [S, 1]
+            new_state, (tm, em) = block(state, hyper)
+            tm = {k: np.asarray(v)[:, 0] for k, v in tm.items()}  # [R, eval_every]
+            em = {k: np.asarray(v) for k, v in em.items()}  # [R, 1]
             bad = _first_non_finite(tm, new_state)
             if bad is not None:
-                s, u = bad
+                r, u = bad
                 raise NonFiniteError(
-                    f"non-finite loss or parameter in seed {seeds[s]} at update "
-                    f"{b * config.eval_every + u}; kept the metrics and the last good "
-                    f"checkpoint up to update {b * config.eval_every}")
+                    f"non-finite loss or parameter in {labels[r // S]!r} seed {seeds[r % S]} "
+                    f"at update {b * first.eval_every + u}; kept the metrics and the last good "
+                    f"checkpoint up to update {b * first.eval_every}")
             state = new_state
             train = tm if train is None else {k: np.concatenate([train[k], tm[k]], 1)
                                               for k in tm}
             evals = {k: np.concatenate([evals[k], em[k]], 1) for k in evals}
-            write_csv(out / "metrics.csv", metric_rows(config, seeds, evals, train))
-            if checkpoint_every and ((b + 1) % checkpoint_every == 0 or b + 1 == config.n_evals):
-                save_checkpoint(out, state, evals, train, b + 1)
-            progress.update((b + 1) * config.eval_every,
+            save = checkpoint_every and ((b + 1) % checkpoint_every == 0
+                                         or b + 1 == first.n_evals)
+            for name in labels:
+                write_csv(outs[name] / "metrics.csv", metric_rows(
+                    configs[name], seeds, part(evals, name), part(train, name)))
+                if save:
+                    save_checkpoint(outs[name], part(state, name), part(evals, name),
+                                    part(train, name), b + 1)
+            progress.update((b + 1) * first.eval_every,
                             float(np.mean(em["eval/team_return"][:, -1])),
-                            start_block * config.eval_every)
+                            start_block * first.eval_every)
     except NonFiniteError:
         status = "non-finite"
         raise
@@ -414,34 +449,43 @@ def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=
     finally:
         progress.close()
         wall = time.perf_counter() - t0
-        steps_done = (evals["eval/team_return"].shape[1] - 1) * config.eval_every \
-            * config.steps_per_update
-        summary = summarise(config, seeds, evals, wall, steps_done, status)
-        atomic_write(out / "summary.json", json.dumps(summary, indent=2))
-        if train is not None or start_block == 0:
-            plot_curves(out / "curves.png", {label or config.method: (
-                np.arange(evals["eval/team_return"].shape[1]) * config.eval_every
-                * config.steps_per_update, evals["eval/team_return"],
-                evals["eval/exp_individual_reward"])}, f"{config.scenario} ({config.action})")
-    return summary
+        steps_done = (evals["eval/team_return"].shape[1] - 1) * first.eval_every \
+            * first.steps_per_update
+        summaries = {}
+        for name in labels:
+            ev, out = part(evals, name), outs[name]
+            summaries[name] = summarise(configs[name], seeds, ev, wall, steps_done, status)
+            if len(labels) > 1:  # the program's speed is shared by all its runs
+                summaries[name]["runs_in_program"] = len(labels)
+            atomic_write(out / "summary.json", json.dumps(summaries[name], indent=2))
+            if train is not None or start_block == 0:
+                plot_curves(out / "curves.png", {name: (
+                    np.arange(ev["eval/team_return"].shape[1]) * first.eval_every
+                    * first.steps_per_update, ev["eval/team_return"],
+                    ev["eval/exp_individual_reward"])},
+                    f"{first.scenario} ({first.action})")
+    return summaries
 
 
 @functools.lru_cache(maxsize=8)
-def _program(config: TrainConfig, n_seeds: int, env=None):
-    """The compiled programs of a run, cached per (config, seeds, env) within the process, so
-    a resumed or repeated run in the same process (notebooks, tests) does not recompile."""
+def _program(config: TrainConfig, n_runs: int, env=None):
+    """The compiled programs of ``n_runs`` runs of ``config``'s program (the traced
+    :class:`Hyper` is an input, one row per run), cached per (config, runs, env) within the
+    process, so a resumed or repeated run in the same process (notebooks, tests) does not
+    recompile."""
     trainer = make_train(config, env=env)
-    hyper = config.hyper()
-    # seeds sharded over the devices (CPU: one host device per core, see experiments/__init__)
-    devices = usable_devices(n_seeds)
+    # runs sharded over the devices (CPU: one host device per core, see experiments/__init__)
+    devices = usable_devices(n_runs)
     sharding = NamedSharding(seed_mesh(devices), PartitionSpec("seeds"))
-    init = jax.jit(jax.vmap(lambda k: trainer.initial_eval(trainer.init(k, hyper))),
+    init = jax.jit(jax.vmap(lambda k, h: trainer.initial_eval(trainer.init(k, h))),
                    in_shardings=sharding, out_shardings=sharding)
-    block_fn = jax.vmap(lambda s: trainer.run(s, hyper, 1))
+    block_fn = jax.vmap(lambda s, h: trainer.run(s, h, 1))
     block = jax.jit(block_fn, in_shardings=sharding, out_shardings=sharding)
-    state = jax.eval_shape(init, jax.ShapeDtypeStruct((n_seeds,), jax.random.key(0).dtype,
-                                                      sharding=sharding))[0]
-    block = block.lower(state).compile()
+    hyper = jax.tree.map(lambda x: jax.ShapeDtypeStruct((n_runs,), np.float32,
+                                                        sharding=sharding), config.hyper())
+    keys = jax.ShapeDtypeStruct((n_runs,), jax.random.key(0).dtype, sharding=sharding)
+    state = jax.eval_shape(init, keys, hyper)[0]
+    block = block.lower(state, hyper).compile()
     return trainer, devices, sharding, init, block_fn, block
 
 

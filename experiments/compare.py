@@ -10,6 +10,7 @@ Writes OUT/<method>/ (a run folder each), OUT/curves.png and OUT/summary.md.
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
 import time
 from pathlib import Path
@@ -45,6 +46,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None,
                     help="folder (default: runs/compare-SCENARIO-ACTION-TIMESTAMP)")
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--fuse", action="store_true",
+                    help="train the methods that share a program (irat and its ablations; "
+                         "ir, tr, rs, transfer) side by side in one vmapped program: faster "
+                         "on a GPU, where one program of 4 seeds leaves most of it idle")
     args = ap.parse_args(argv)
     try:
         common.check_seeds(args.seeds)
@@ -62,18 +67,24 @@ def main(argv=None) -> int:
     echo = (lambda *a: None) if args.quiet else print
     curves, lines = {}, ["| method | final team return (95% CI) | final exp individual reward |",
                          "|---|---|---|"]
+    groups = {}  # program key -> methods; one method per program unless --fuse
     for m, config in configs.items():
-        echo(f"== {m}")
-        run_dir = out / m
-        run_dir.mkdir()
+        groups.setdefault(config.program_key() if args.fuse else m, []).append(m)
+    summaries = {}
+    for group in groups.values():
+        echo(f"== {', '.join(group)}")
+        for m in group:
+            (out / m).mkdir()
         try:
-            summary = common.run(config, args.seeds, args.seed, run_dir, quiet=args.quiet,
-                                 checkpoint_every=args.checkpoint_every, label=m, echo=echo)
+            summaries.update(common.run_group(
+                {m: configs[m] for m in group}, args.seeds, args.seed,
+                {m: out / m for m in group}, quiet=args.quiet,
+                checkpoint_every=args.checkpoint_every, echo=echo))
         except common.NonFiniteError as e:
-            print(f"error: {m}: {e}", file=sys.stderr)
+            print(f"error: {', '.join(group)}: {e}", file=sys.stderr)
             return 1
-        import csv
-
+    for m, config in configs.items():
+        run_dir, summary = out / m, summaries[m]
         rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
         n_e = config.n_evals + 1
         team = np.array([float(r["eval/team_return"]) for r in rows]).reshape(args.seeds, n_e)

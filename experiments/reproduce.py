@@ -9,7 +9,8 @@ Predator-Prey also the ablations (figure 3), writing ``OUT/<scenario>-<action>[-
 with one run folder per method (``metrics.csv``, ``summary.json``, ``curves.png``), a combined
 ``curves.png`` and ``summary.md``. Every method uses the paper's preset for the scenario; with
 ``--budget cpu`` the schedules are scaled to the shorter run (``scale_schedules``), with
-``--budget paper`` they keep the paper's lengths.
+``--budget paper`` they keep the paper's lengths. On a GPU the methods that share a program
+(irat and its ablations; ir, tr, rs, transfer) train side by side in one (``--fuse``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import json
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from experiments import common, compare
@@ -72,12 +74,18 @@ def main(argv=None) -> int:
     ap.add_argument("--no-ablations", action="store_true")
     ap.add_argument("--out", default="docs/results")
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--fuse", default="auto", choices=("auto", "yes", "no"),
+                    help="train the methods that share a program side by side in one "
+                         "(compare --fuse); auto: on a GPU or TPU, not on a CPU, where "
+                         "separate 4-seed programs sharded over the cores are faster "
+                         "(default: %(default)s)")
     ap.add_argument("--figures", default=None, metavar="DIR",
                     help="only re-draw the figures of the result folders in DIR")
     args = ap.parse_args(argv)
     if args.figures:
         return redraw(Path(args.figures))
     steps = BUDGETS[args.budget]
+    fuse = args.fuse == "yes" or (args.fuse == "auto" and jax.default_backend() != "cpu")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
@@ -90,6 +98,8 @@ def main(argv=None) -> int:
             argv_c += ["--set", "scale_schedules=true"]
         if args.overwrite:
             argv_c.append("--overwrite")
+        if fuse:
+            argv_c.append("--fuse")
         print(f"== {name}: {methods}, {args.seeds} seeds x {steps:,} steps", flush=True)
         code = compare.main(argv_c)
         if code:

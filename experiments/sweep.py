@@ -20,11 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from irat_jax import make_train
-from irat_jax.config import HYPER_FIELDS, preset
+from irat_jax.config import FAMILIES, HYPER_FIELDS, preset
 from irat_jax.parallel import train_many
-
-FAMILIES = ({"irat", "kl", "klicp", "kltcp", "cp", "iklcp", "tklcp"},
-            {"ir", "tr", "rs", "transfer"})
 
 
 def _check_grid(grid: dict, method: str):

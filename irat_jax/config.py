@@ -95,6 +95,9 @@ METHODS: dict[str, Method] = {
 }
 BASELINES = ("irat", "ir", "tr", "rs", "transfer", "multi_critic", "pcgrad")
 ABLATIONS = ("kl", "klicp", "kltcp", "cp", "iklcp", "tklcp", "irat")
+# Methods whose differences are all traced (Hyper switches), so they share one program.
+FAMILIES = (("irat", "kl", "klicp", "kltcp", "cp", "iklcp", "tklcp"),
+            ("ir", "tr", "rs", "transfer"))
 
 
 def get_method(name: str) -> Method:
@@ -268,6 +271,13 @@ class TrainConfig:
         kind = SINGLE_REWARDS.index(m.reward) if m.reward in SINGLE_REWARDS else 0
         switches.update(reward_kind=float(kind), transfer_switch=float(self.transfer_switch))
         return Hyper(**{name: float(getattr(self, name)) for name in HYPER_FIELDS}, **switches)
+
+    def program_key(self) -> TrainConfig:
+        """Two configs compile to the same program exactly when their keys are equal: the
+        method becomes its family's first member and the traced scalars are blanked."""
+        family = next((f for f in FAMILIES if self.method in f), (self.method,))
+        blank = {name: 0.0 for name in HYPER_FIELDS}
+        return dataclasses.replace(self, method=family[0], transfer_switch=0.5, **blank)
 
     def replace(self, **changes) -> TrainConfig:
         check_fields(changes)

@@ -16,7 +16,7 @@ import pytest
 
 import envs
 from envs.mpe.attack import Attack
-from experiments import common, compare, render
+from experiments import common, compare, render, reproduce
 from experiments import run as run_cli
 from experiments.sweep import sweep
 
@@ -192,3 +192,30 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
     assert "| ir |" in table and "| tr |" in table
     for m in ("ir", "tr"):
         assert len(read_csv(out / m / "metrics.csv")) == 2 * 3
+
+    # --fuse: IR and TR share a program, so their 2 x 2 runs train side by side in one; each
+    # run folder holds what the separate program wrote (vmap: float rounding only)
+    fused = tmp_path / "fused"
+    assert compare.main(args[:-1] + [str(fused), "--fuse"]) == 0
+    for m in ("ir", "tr"):
+        a, b = read_csv(out / m / "metrics.csv"), read_csv(fused / m / "metrics.csv")
+        assert [r["seed"] for r in a] == [r["seed"] for r in b]
+        for col in a[0]:
+            x = np.array([float(r[col] or "nan") for r in a])
+            y = np.array([float(r[col] or "nan") for r in b])
+            np.testing.assert_allclose(y, x, rtol=1e-4, atol=1e-5, err_msg=f"{m} {col}")
+        assert json.loads((fused / m / "summary.json").read_text())["runs_in_program"] == 2
+
+    # the figures re-drawn from the run folders alone
+    for cmp_dir in (out, fused):
+        (cmp_dir / "curves.png").unlink()
+    assert reproduce.main(["--figures", str(tmp_path)]) == 0
+    assert (out / "curves.png").stat().st_size > 0 and (fused / "curves.png").stat().st_size > 0
+
+
+def test_run_group_rejects_methods_of_different_programs(tmp_path):
+    configs = {m: common.build_config("attack", m, "continuous", 400, 2, "paper", {})
+               for m in ("irat", "ir")}
+    with pytest.raises(common.UsageError, match="does not share a program"):
+        common.run_group(configs, 1, 0, {m: tmp_path / m for m in configs})
+    assert not any(tmp_path.iterdir())
