@@ -4,6 +4,9 @@
     python -m experiments.reproduce --budget paper --out runs/paper      # 2M steps (a GPU)
     python -m experiments.reproduce --figures docs/results               # re-draw, no training
 
+``--figures`` also draws the two panels of figure 3 (``curves-clip-terms.png``,
+``curves-kl-terms.png``) wherever a folder holds all the ablations.
+
 For each scenario it runs ``experiments.compare`` on the baselines (figure 2), and on
 Predator-Prey also the ablations (figure 3), writing ``OUT/<scenario>-<action>[-ablations]/``
 with one run folder per method (``metrics.csv``, ``summary.json``, ``curves.png``), a combined
@@ -28,6 +31,9 @@ from experiments import common, compare
 
 BUDGETS = {"paper": 2_000_000, "cpu": 500_000, "smoke": 20_000}
 SCENARIOS = ("predator_prey", "spread", "attack")
+# The two panels of the paper's figure 3: the clip terms, and the KL terms.
+ABLATION_PANELS = {"clip-terms": ("kl", "klicp", "kltcp", "irat"),
+                   "kl-terms": ("cp", "iklcp", "tklcp", "irat")}
 
 
 def jobs(scenarios, actions, ablations=True):
@@ -57,8 +63,14 @@ def redraw(folder: Path) -> int:
         if curves:
             cfg = json.loads((next(iter(sorted(cmp_dir.glob("*/config.json"))))).read_text())
             c = cfg["config"]
-            common.plot_curves(cmp_dir / "curves.png", curves, f"{c['scenario']} ({c['action']})")
+            title = f"{c['scenario']} ({c['action']})"
+            common.plot_curves(cmp_dir / "curves.png", curves, title)
             n += 1
+            for panel, methods in ABLATION_PANELS.items():
+                if all(m in curves for m in methods):
+                    common.plot_curves(cmp_dir / f"curves-{panel}.png",
+                                       {m: curves[m] for m in methods}, f"{title}: {panel}")
+                    n += 1
     print(f"re-drew {n} figure(s) under {folder}")
     return 0
 

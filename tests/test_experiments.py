@@ -219,3 +219,18 @@ def test_run_group_rejects_methods_of_different_programs(tmp_path):
     with pytest.raises(common.UsageError, match="does not share a program"):
         common.run_group(configs, 1, 0, {m: tmp_path / m for m in configs})
     assert not any(tmp_path.iterdir())
+
+
+def test_figures_redraw_both_ablation_panels(tmp_path):
+    """A folder holding every ablation gets the two panels of figure 3 besides its figure."""
+    cmp_dir = tmp_path / "predator_prey-continuous-ablations"
+    config = {"config": {"scenario": "predator_prey", "action": "continuous"}}
+    for i, m in enumerate(compare.GROUPS["ablations"]):
+        (cmp_dir / m).mkdir(parents=True)
+        (cmp_dir / m / "config.json").write_text(json.dumps(config))
+        rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": i + s + e,
+                 "eval/exp_individual_reward": 0.1 * e} for s in range(2) for e in range(3)]
+        common.write_csv(cmp_dir / m / "metrics.csv", rows)
+    assert reproduce.main(["--figures", str(tmp_path)]) == 0
+    for name in ("curves.png", "curves-clip-terms.png", "curves-kl-terms.png"):
+        assert (cmp_dir / name).stat().st_size > 0, name
