@@ -373,8 +373,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
     hyper = jax.tree.map(lambda *x: np.asarray(x, np.float32),
                          *(configs[name].hyper() for name in labels for _ in seeds))
     t_compile = time.perf_counter()
-    trainer, devices, sharding, init, block_fn, block = _program(first.program_key(), n_runs,
-                                                                 env)
+    devices, sharding, init, block_fn, block = _program(first.program_key(), n_runs, env)
     hyper = jax.device_put(hyper, sharding)
     state, eval0 = init(jax.device_put(keys, sharding), hyper)
     echo(f"compiled in {time.perf_counter() - t_compile:.1f}s; {n_runs} run(s) on "
@@ -410,6 +409,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
     progress = Progress(first.n_updates, first.steps_per_update, n_runs, quiet)
     t0 = time.perf_counter()
     status = "complete"
+    failed = None  # the run whose non-finite value stopped the program
     try:
         for b in range(start_block, first.n_evals):
             if max_blocks is not None and b - start_block >= max_blocks:
@@ -421,6 +421,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
             bad = _first_non_finite(tm, new_state)
             if bad is not None:
                 r, u = bad
+                failed = labels[r // S]
                 raise NonFiniteError(
                     f"non-finite loss or parameter in {labels[r // S]!r} seed {seeds[r % S]} "
                     f"at update {b * first.eval_every + u}; kept the metrics and the last good "
@@ -454,7 +455,8 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         summaries = {}
         for name in labels:
             ev, out = part(evals, name), outs[name]
-            summaries[name] = summarise(configs[name], seeds, ev, wall, steps_done, status)
+            own = status if failed in (None, name) else f"stopped: {failed} non-finite"
+            summaries[name] = summarise(configs[name], seeds, ev, wall, steps_done, own)
             if len(labels) > 1:  # the program's speed is shared by all its runs
                 summaries[name]["runs_in_program"] = len(labels)
             atomic_write(out / "summary.json", json.dumps(summaries[name], indent=2))
@@ -470,9 +472,10 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
 @functools.lru_cache(maxsize=8)
 def _program(config: TrainConfig, n_runs: int, env=None):
     """The compiled programs of ``n_runs`` runs of ``config``'s program (the traced
-    :class:`Hyper` is an input, one row per run), cached per (config, runs, env) within the
-    process, so a resumed or repeated run in the same process (notebooks, tests) does not
-    recompile."""
+    :class:`Hyper` is an input, one row per run; ``config`` is a program key, whose own
+    scalars are blanked, so its trainer is not handed out), cached per (config, runs, env)
+    within the process, so a resumed or repeated run in the same process (notebooks, tests)
+    does not recompile."""
     trainer = make_train(config, env=env)
     # runs sharded over the devices (CPU: one host device per core, see experiments/__init__)
     devices = usable_devices(n_runs)
@@ -486,7 +489,7 @@ def _program(config: TrainConfig, n_runs: int, env=None):
     keys = jax.ShapeDtypeStruct((n_runs,), jax.random.key(0).dtype, sharding=sharding)
     state = jax.eval_shape(init, keys, hyper)[0]
     block = block.lower(state, hyper).compile()
-    return trainer, devices, sharding, init, block_fn, block
+    return devices, sharding, init, block_fn, block
 
 
 def _first_non_finite(train_metrics: dict, state):

@@ -49,7 +49,9 @@ def main(argv=None) -> int:
     ap.add_argument("--fuse", action="store_true",
                     help="train the methods that share a program (irat and its ablations; "
                          "ir, tr, rs, transfer) side by side in one vmapped program: faster "
-                         "on a GPU, where one program of 4 seeds leaves most of it idle")
+                         "on a GPU, where one program of 4 seeds leaves most of it idle. A "
+                         "non-finite value in one of them stops the whole program; each "
+                         "folder keeps its last good checkpoint")
     args = ap.parse_args(argv)
     try:
         common.check_seeds(args.seeds)

@@ -124,6 +124,16 @@ def test_stacked_critics_match_separate():
         return sum(jnp.sum(v**2) + jnp.sum(h) for h, v in out)
 
     np.testing.assert_allclose(jax.jit(stacked)(critics), jax.jit(separate)(critics), rtol=1e-6)
+
+    # with per-critic restart states (the training batch's path)
+    h_reset = [jax.random.normal(jax.random.key(5 + i), (4, 3, config.hidden)) for i in range(2)]
+    hs, vs = jax.jit(lambda c: tr._apply_critics(
+        c, [(h0[i], x, start, h_reset[i]) for i in range(2)]))(critics)
+    for i in range(2):
+        h_want, v_want = tr.critic.apply(critics[i], h0[i], x, start, h_reset[i])
+        np.testing.assert_allclose(vs[i], v_want, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(hs[i], h_want, rtol=1e-5, atol=1e-6)
+    assert float(jnp.abs(vs[0] - tr.critic.apply(critics[0], h0[0], x, start)[1]).max()) > 1e-4
     for a, b in zip(jax.tree.leaves(jax.jit(jax.grad(separate))(critics)),
                     jax.tree.leaves(jax.jit(jax.grad(stacked))(critics)), strict=True):
         # compiled separately, the two sum in different orders: float rounding only

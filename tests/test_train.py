@@ -213,10 +213,16 @@ def test_training_sequences_replay_the_rollout(scenario, method):
     critics (IRAT, stacked) and a local-observation critic (Multi-Critic) are both covered."""
     T, E, L = 7, 2, 3
     config = preset(scenario, "continuous", method, n_envs=E, rollout_len=T, chunk_len=L,
-                    eval_every=1, total_steps=2 * E * T, env_overrides=(("max_steps", 5),))
+                    eval_every=1, total_steps=2 * E * T, env_overrides=(("max_steps", 5),),
+                    same_init=False)
     trainer = make_train(config)
     hyper = config.hyper()
     rs = trainer.init(jax.random.key(0), hyper)
+    # distinct actors (same_init=False) and distinct critics, so that taking any state or
+    # output of the wrong policy or critic shows
+    critics = list(rs.params.critics)
+    critics[-1] = jax.tree.map(lambda p: p * 1.1 + 0.01, critics[-1])
+    rs = rs.replace(params=rs.params.replace(critics=tuple(critics)))
     for _ in range(2):  # the second rollout is checked
         params = rs.params
         rs, traj, _ = jax.jit(trainer._rollout)(rs)
@@ -242,8 +248,13 @@ def test_training_sequences_replay_the_rollout(scenario, method):
                     for got, want in zip(got_dist, stored_dist, strict=True):
                         np.testing.assert_allclose(got[:, l_, s_], want[t, :, e], atol=1e-5)
     assert float(seq["valid"][2, 4]) == 0.0  # the one padded step
-    # the check has teeth: the second rollout's first states are not zero
+    # the check has teeth: the second rollout's first states are not zero, and differ
+    # between the actors and between the critics
     assert float(jnp.abs(traj.actor_h[0]).max()) > 1e-3
+    if trainer.K == 2:
+        assert float(jnp.abs(traj.actor_h[0, 0] - traj.actor_h[0, 1]).max()) > 1e-3
+    if traj.values[0].shape == traj.values[-1].shape:  # two global-state critics
+        assert float(jnp.abs(traj.values[0] - traj.values[-1]).max()) > 1e-3
 
 
 def test_bad_config_errors_name_the_choices():
