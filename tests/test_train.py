@@ -202,8 +202,11 @@ def test_popart_update_preserves_unnormalised_values(irat):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
 
 
-@pytest.mark.parametrize("scenario,method", [("predator_prey", "irat"),
-                                             ("attack", "multi_critic")])
+@pytest.mark.parametrize("scenario,method", [
+    ("predator_prey", "irat"),
+    # the local-observation critic's path; slow only to keep the default suite near 9 min
+    pytest.param("attack", "multi_critic", marks=pytest.mark.slow),
+])
 def test_training_sequences_replay_the_rollout(scenario, method):
     """With the rollout's parameters, the training forward pass over the chunked batch gives
     back, at every step, the distributions and values the rollout stored. The layout makes
