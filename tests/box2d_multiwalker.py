@@ -67,6 +67,40 @@ FINISH_X = (TERRAIN_LENGTH - 10) * TERRAIN_STEP
 LEG_TILT = 0.05
 
 
+
+def _segment(w, pos, angle, half_width, categoryBits):
+    """A leg segment: a box of half-height LEG_H / 2 that collides with the terrain only."""
+    return w.CreateDynamicBody(
+        position=tuple(map(float, pos)),
+        angle=angle,
+        fixtures=b2FixtureDef(
+            shape=b2PolygonShape(box=(half_width, LEG_H / 2)),
+            density=1.0,
+            restitution=0.0,
+            categoryBits=categoryBits,
+            maskBits=1,
+        ),
+    )
+
+
+def _motor(w, body_a, body_b, anchor_a, speed, limits, reference):
+    """A motorised, limited revolute joint onto the top of ``body_b``."""
+    return w.CreateJoint(
+        b2RevoluteJointDef(
+            bodyA=body_a,
+            bodyB=body_b,
+            localAnchorA=anchor_a,
+            localAnchorB=(0, LEG_H / 2),
+            enableMotor=True,
+            enableLimit=True,
+            maxMotorTorque=MOTOR_TORQUE,
+            motorSpeed=speed,
+            lowerAngle=limits[0],
+            upperAngle=limits[1],
+            referenceAngle=reference,
+        )
+    )
+
 class _Listener(b2ContactListener):
     """The fork's ContactDetector: falls, drops and lower-leg ground contact."""
 
@@ -189,62 +223,11 @@ class Scene:
             else:
                 up_pos = hip + _down(a_up, LEG_H / 2)
                 lo_pos = hip + _down(a_up, LEG_H) + _down(a_lo, LEG_H / 2)
-            upper = w.CreateDynamicBody(
-                position=tuple(map(float, up_pos)),
-                angle=a_up,
-                fixtures=b2FixtureDef(
-                    shape=b2PolygonShape(box=(LEG_W / 2, LEG_H / 2)),
-                    density=1.0,
-                    restitution=0.0,
-                    categoryBits=2,
-                    maskBits=1,
-                ),
-            )
-            joints.append(
-                w.CreateJoint(
-                    b2RevoluteJointDef(
-                        bodyA=hull,
-                        bodyB=upper,
-                        localAnchorA=(0, LEG_DOWN),
-                        localAnchorB=(0, LEG_H / 2),
-                        enableMotor=True,
-                        enableLimit=True,
-                        maxMotorTorque=MOTOR_TORQUE,
-                        motorSpeed=float(side),
-                        lowerAngle=HIP_LIMITS[0],
-                        upperAngle=HIP_LIMITS[1],
-                        referenceAngle=side * LEG_TILT,
-                    )
-                )
-            )
-            lower = w.CreateDynamicBody(
-                position=tuple(map(float, lo_pos)),
-                angle=a_lo,
-                fixtures=b2FixtureDef(
-                    shape=b2PolygonShape(box=(0.8 * LEG_W / 2, LEG_H / 2)),
-                    density=1.0,
-                    restitution=0.0,
-                    categoryBits=0x20,
-                    maskBits=1,
-                ),
-            )
-            joints.append(
-                w.CreateJoint(
-                    b2RevoluteJointDef(
-                        bodyA=upper,
-                        bodyB=lower,
-                        localAnchorA=(0, -LEG_H / 2),
-                        localAnchorB=(0, LEG_H / 2),
-                        enableMotor=True,
-                        enableLimit=True,
-                        maxMotorTorque=MOTOR_TORQUE,
-                        motorSpeed=1.0,
-                        lowerAngle=KNEE_LIMITS[0],
-                        upperAngle=KNEE_LIMITS[1],
-                        referenceAngle=0.0,
-                    )
-                )
-            )
+            upper = _segment(w, up_pos, a_up, LEG_W / 2, categoryBits=2)
+            joints.append(_motor(w, hull, upper, (0, LEG_DOWN), float(side), HIP_LIMITS,
+                                 side * LEG_TILT))
+            lower = _segment(w, lo_pos, a_lo, 0.8 * LEG_W / 2, categoryBits=0x20)
+            joints.append(_motor(w, upper, lower, (0, -LEG_H / 2), 1.0, KNEE_LIMITS, 0.0))
             legs += [upper, lower]
         self.hulls.append(hull)
         self.legs.append(legs)
