@@ -215,6 +215,22 @@ def write_csv(path: Path, rows: list[dict]):
     atomic_write(path, buf.getvalue())
 
 
+def read_curves(run_dir: Path, columns=("eval/team_return", "eval/exp_individual_reward")):
+    """A run folder's evaluations from its ``metrics.csv``: ``(env_steps [E], {column:
+    [S, E]})`` with one row per seed, in seed order."""
+    rows = list(csv.DictReader((Path(run_dir) / "metrics.csv").open()))
+    seeds = sorted({int(r["seed"]) for r in rows})
+    by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in seeds}
+    n_e = {len(v) for v in by_seed.values()}
+    if len(n_e) != 1:
+        raise ValueError(f"{run_dir}/metrics.csv: seeds have different numbers of evaluations "
+                         f"{sorted(n_e)}")
+    first = by_seed[seeds[0]]
+    x = np.array([float(r["env_steps"]) for r in first])
+    return x, {k: np.array([[float(r[k]) for r in by_seed[s]] for s in seeds])
+               for k in columns}
+
+
 def summarise(config, seeds, evals, wall_s, steps_done, status) -> dict:
     out = {"status": status, "seeds": seeds, "n_seeds": len(seeds), "wall_time_s": wall_s,
            "env_steps_per_seed": steps_done,

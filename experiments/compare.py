@@ -10,12 +10,9 @@ Writes OUT/<method>/ (a run folder each), OUT/curves.png and OUT/summary.md.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 from experiments import common
 from irat_jax.config import ABLATIONS, BASELINES, METHODS
@@ -85,15 +82,10 @@ def main(argv=None) -> int:
         except common.NonFiniteError as e:
             print(f"error: {', '.join(group)}: {e}", file=sys.stderr)
             return 1
-    for m, config in configs.items():
+    for m in configs:
         run_dir, summary = out / m, summaries[m]
-        rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-        n_e = config.n_evals + 1
-        team = np.array([float(r["eval/team_return"]) for r in rows]).reshape(args.seeds, n_e)
-        ind = np.array([float(r["eval/exp_individual_reward"]) for r in rows]).reshape(
-            args.seeds, n_e)
-        x = np.arange(n_e) * config.eval_every * config.steps_per_update
-        curves[m] = (x, team, ind)
+        x, ev = common.read_curves(run_dir)
+        curves[m] = (x, ev["eval/team_return"], ev["eval/exp_individual_reward"])
         t = summary["metrics"]["eval/team_return"]
         i = summary["metrics"]["eval/exp_individual_reward"]
         lines.append(f"| {m} | {t['final_mean']:.3f} +- {t['final_ci95']:.3f} | "

@@ -3,6 +3,7 @@
     python -m experiments.reproduce --budget cpu  --out docs/results     # what fits a 2-core CPU
     python -m experiments.reproduce --budget paper --out runs/paper      # 2M steps (a GPU)
     python -m experiments.reproduce --figures docs/results               # re-draw, no training
+    python -m experiments.reproduce --tables docs/results                # the result tables
 
 ``--figures`` also draws the two panels of figure 3 (``curves-clip-terms.png``,
 ``curves-kl-terms.png``) wherever a folder holds all the ablations.
@@ -19,7 +20,6 @@ with one run folder per method (``metrics.csv``, ``summary.json``, ``curves.png`
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
@@ -28,6 +28,7 @@ import jax
 import numpy as np
 
 from experiments import common, compare
+from irat_jax import ABLATIONS, BASELINES
 
 BUDGETS = {"paper": 2_000_000, "cpu": 500_000, "smoke": 20_000}
 SCENARIOS = ("predator_prey", "spread", "attack")
@@ -46,20 +47,15 @@ def jobs(scenarios, actions, ablations=True):
 
 def redraw(folder: Path) -> int:
     """Re-draw every comparison figure under ``folder`` from its committed metrics.csv files."""
+    if not folder.is_dir():
+        print(f"error: --figures {folder}: not a folder", file=sys.stderr)
+        return 2
     n = 0
     for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
         curves = {}
         for run_dir in sorted(p for p in cmp_dir.iterdir() if (p / "metrics.csv").exists()):
-            rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-            seeds = sorted({int(r["seed"]) for r in rows})
-            shape = (len(seeds), len(rows) // len(seeds))
-
-            def get(k, rows=rows, shape=shape):
-                return np.array([float(r[k]) for r in rows]).reshape(shape)
-
-            x = get("env_steps")[0]
-            curves[run_dir.name] = (x, get("eval/team_return"),
-                                    get("eval/exp_individual_reward"))
+            x, ev = common.read_curves(run_dir)
+            curves[run_dir.name] = (x, ev["eval/team_return"], ev["eval/exp_individual_reward"])
         if curves:
             cfg = json.loads((next(iter(sorted(cmp_dir.glob("*/config.json"))))).read_text())
             c = cfg["config"]
@@ -72,6 +68,56 @@ def redraw(folder: Path) -> int:
                                        {m: curves[m] for m in methods}, f"{title}: {panel}")
                     n += 1
     print(f"re-drew {n} figure(s) under {folder}")
+    return 0
+
+
+TABLE_HEAD = ("| method | team return, last tenth (pi_T) | team return, mean over the run | "
+              "team return, last tenth (pi_I) | exp individual reward, last tenth | "
+              "final evaluation |\n|---|---|---|---|---|---|")
+
+
+def _pm(x, digits):
+    m, ci = common.mean_ci(x)
+    return f"{m:.{digits}f} ± {ci:.{digits}f}"
+
+
+def tables(folder: Path) -> int:
+    """Print, for each comparison folder under ``folder``, the markdown table of
+    docs/RESULTS.md from its metrics.csv files. Per seed: the mean team return over the
+    evaluations that close the last tenth of the run (pi_T; and pi_I, which differs only for
+    IRAT and its ablations), the same over the whole run, the exp individual reward over the
+    last tenth, and the final evaluation. Then mean ± 95% t-interval over the seeds."""
+    cols = ("eval/team_return", "eval/team_return_individual_policy",
+            "eval/exp_individual_reward")
+    if not folder.is_dir():
+        print(f"error: --tables {folder}: not a folder", file=sys.stderr)
+        return 2
+    order = {m: i for i, m in enumerate(dict.fromkeys(BASELINES + ABLATIONS))}
+    n = 0
+    for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
+        runs = sorted((p for p in cmp_dir.iterdir() if (p / "metrics.csv").exists()),
+                      key=lambda p: (order.get(p.name, len(order)), p.name))
+        if not runs:
+            continue
+        lines = []
+        for run_dir in runs:
+            x, ev = common.read_curves(run_dir, cols)
+            # evaluations after 90% of the run: each one closes a block of training, so at
+            # 500k steps with one every 5k these are the 10 that close the last 50k steps
+            last = x > 0.9 * x[-1]
+            team, team_i, ind = (ev[c] for c in cols)
+            digits = 1 if np.abs(team).max() >= 20 else 2
+            lines.append(f"| {run_dir.name} | {_pm(team[:, last].mean(1), digits)} | "
+                         f"{_pm(team[:, 1:].mean(1), digits)} | "
+                         f"{_pm(team_i[:, last].mean(1), digits)} | "
+                         f"{_pm(ind[:, last].mean(1), 3)} | {_pm(team[:, -1], digits)} |")
+        print(f"## {cmp_dir.name}: {team.shape[0]} seeds, {int(x[-1]):,} env steps, "
+              f"last tenth = {int(last.sum())} evaluations\n\n{TABLE_HEAD}")
+        print("\n".join(lines) + "\n")
+        n += 1
+    if not n:
+        print(f"error: no result folders under {folder}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -93,7 +139,11 @@ def main(argv=None) -> int:
                          "(default: %(default)s)")
     ap.add_argument("--figures", default=None, metavar="DIR",
                     help="only re-draw the figures of the result folders in DIR")
+    ap.add_argument("--tables", default=None, metavar="DIR",
+                    help="only print the result tables of the result folders in DIR")
     args = ap.parse_args(argv)
+    if args.tables:
+        return tables(Path(args.tables))
     if args.figures:
         return redraw(Path(args.figures))
     steps = BUDGETS[args.budget]

@@ -234,3 +234,25 @@ def test_figures_redraw_both_ablation_panels(tmp_path):
     assert reproduce.main(["--figures", str(tmp_path)]) == 0
     for name in ("curves.png", "curves-clip-terms.png", "curves-kl-terms.png"):
         assert (cmp_dir / name).stat().st_size > 0, name
+
+
+def test_tables_summarise_the_last_tenth_by_hand(tmp_path, capsys):
+    """Two seeds, 21 evaluations 50 steps apart: the last tenth of the 1000-step run is closed
+    by the evaluations at 950 and 1000 steps; the run mean leaves out the one before training."""
+    run = tmp_path / "attack-continuous" / "ir"
+    run.mkdir(parents=True)
+    rows = [{"seed": s, "eval": e, "env_steps": 50 * e,
+             "eval/team_return": 10 * s + e, "eval/team_return_individual_policy": 2 * e,
+             "eval/exp_individual_reward": 0.5} for s in (3, 4) for e in range(21)]
+    common.write_csv(run / "metrics.csv", rows)
+    assert reproduce.main(["--tables", str(tmp_path)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| ir"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    # seed 3: mean(49, 50) = 49.5, seed 4: 59.5 -> 54.5 +- 12.706 * 10 / sqrt(2) / sqrt(2);
+    # run means 40.5 and 50.5; pi_I: mean(38, 40) = 39 for both seeds; final 50 and 60
+    assert cells == ["ir", "54.5 ± 63.5", "45.5 ± 63.5", "39.0 ± 0.0", "0.500 ± 0.000",
+                     "55.0 ± 63.5"]
+    assert reproduce.main(["--tables", str(tmp_path / "attack-continuous" / "ir")]) == 2
+    assert reproduce.main(["--tables", str(tmp_path / "missing")]) == 2
+    assert reproduce.main(["--figures", str(tmp_path / "missing")]) == 2
+    assert "missing: not a folder" in capsys.readouterr().err
