@@ -247,10 +247,23 @@ def summarise(config, seeds, evals, wall_s, steps_done, status) -> dict:
     return out
 
 
-def plot_curves(path: Path, curves: dict, title: str):
+def trailing_mean(y, k: int):
+    """Each seed's curve ``y [S, E]`` averaged over its last ``k`` evaluations (fewer at the
+    start, where there are fewer): a causal moving mean, so no point sees later ones."""
+    y = np.asarray(y, np.float64)
+    if k <= 1:
+        return y
+    c = np.cumsum(y, axis=1)
+    lagged = np.concatenate([np.zeros((y.shape[0], k)), c[:, :-k]], axis=1)[:, : y.shape[1]]
+    return (c - lagged) / np.minimum(np.arange(1, y.shape[1] + 1), k)
+
+
+def plot_curves(path: Path, curves: dict, title: str, smooth: int = 1):
     """The paper's figure-2 layout: team return per episode (top) and exp of the mean
     individual reward per step (bottom) against env steps; mean and 95% band across seeds.
-    ``curves``: label -> (env_steps [E], team [S, E], exp_individual [S, E])."""
+    ``curves``: label -> (env_steps [E], team [S, E], exp_individual [S, E]). With ``smooth``
+    > 1 each seed's curve is first a trailing mean over that many evaluations, and the
+    title says so."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -259,7 +272,7 @@ def plot_curves(path: Path, curves: dict, title: str):
     fig, axes = plt.subplots(2, 1, figsize=(6, 6.5), sharex=True)
     for label, (x, team, ind) in curves.items():
         for ax, y in zip(axes, (team, ind), strict=True):
-            y = np.asarray(y, np.float64)
+            y = trailing_mean(y, smooth)
             m = y.mean(0)
             ax.plot(x, m, label=label)
             if y.shape[0] > 1:
@@ -268,7 +281,8 @@ def plot_curves(path: Path, curves: dict, title: str):
     axes[0].set_ylabel("team reward per episode")
     axes[1].set_ylabel("exp(mean individual reward per step)")
     axes[1].set_xlabel("environment steps")
-    axes[0].set_title(title)
+    axes[0].set_title(title if smooth <= 1 else
+                      f"{title}\ntrailing mean of {smooth} evaluations per seed")
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")

@@ -45,27 +45,39 @@ def jobs(scenarios, actions, ablations=True):
             yield f"predator_prey-{action}-ablations", "predator_prey", action, "ablations"
 
 
-def redraw(folder: Path) -> int:
-    """Re-draw every comparison figure under ``folder`` from its committed metrics.csv files."""
+_ORDER = {m: i for i, m in enumerate(dict.fromkeys(BASELINES + ABLATIONS))}
+
+
+def _run_dirs(cmp_dir: Path) -> list[Path]:
+    """The run folders of one comparison, methods in the paper's order, unknown names last."""
+    return sorted((p for p in cmp_dir.iterdir() if (p / "metrics.csv").exists()),
+                  key=lambda p: (_ORDER.get(p.name, len(_ORDER)), p.name))
+
+
+def redraw(folder: Path, smooth: int = 1) -> int:
+    """Re-draw every comparison figure under ``folder`` from its committed metrics.csv files,
+    the methods in the order of the paper's legends, each seed's curve a trailing mean over
+    ``smooth`` evaluations."""
     if not folder.is_dir():
         print(f"error: --figures {folder}: not a folder", file=sys.stderr)
         return 2
     n = 0
     for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
         curves = {}
-        for run_dir in sorted(p for p in cmp_dir.iterdir() if (p / "metrics.csv").exists()):
+        for run_dir in _run_dirs(cmp_dir):
             x, ev = common.read_curves(run_dir)
             curves[run_dir.name] = (x, ev["eval/team_return"], ev["eval/exp_individual_reward"])
         if curves:
             cfg = json.loads((next(iter(sorted(cmp_dir.glob("*/config.json"))))).read_text())
             c = cfg["config"]
             title = f"{c['scenario']} ({c['action']})"
-            common.plot_curves(cmp_dir / "curves.png", curves, title)
+            common.plot_curves(cmp_dir / "curves.png", curves, title, smooth)
             n += 1
             for panel, methods in ABLATION_PANELS.items():
                 if all(m in curves for m in methods):
                     common.plot_curves(cmp_dir / f"curves-{panel}.png",
-                                       {m: curves[m] for m in methods}, f"{title}: {panel}")
+                                       {m: curves[m] for m in methods}, f"{title}: {panel}",
+                                       smooth)
                     n += 1
     print(f"re-drew {n} figure(s) under {folder}")
     return 0
@@ -92,11 +104,9 @@ def tables(folder: Path) -> int:
     if not folder.is_dir():
         print(f"error: --tables {folder}: not a folder", file=sys.stderr)
         return 2
-    order = {m: i for i, m in enumerate(dict.fromkeys(BASELINES + ABLATIONS))}
     n = 0
     for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
-        runs = sorted((p for p in cmp_dir.iterdir() if (p / "metrics.csv").exists()),
-                      key=lambda p: (order.get(p.name, len(order)), p.name))
+        runs = _run_dirs(cmp_dir)
         if not runs:
             continue
         lines = []
@@ -141,11 +151,16 @@ def main(argv=None) -> int:
                     help="only re-draw the figures of the result folders in DIR")
     ap.add_argument("--tables", default=None, metavar="DIR",
                     help="only print the result tables of the result folders in DIR")
+    ap.add_argument("--smooth", type=int, default=1, metavar="K",
+                    help="with --figures: draw each seed's curve as a trailing mean over K "
+                         "evaluations (default: %(default)s, the raw evaluations)")
     args = ap.parse_args(argv)
+    if args.smooth < 1:
+        ap.error(f"--smooth {args.smooth}: must be a whole number of evaluations, 1 or more")
     if args.tables:
         return tables(Path(args.tables))
     if args.figures:
-        return redraw(Path(args.figures))
+        return redraw(Path(args.figures), args.smooth)
     steps = BUDGETS[args.budget]
     fuse = args.fuse == "yes" or (args.fuse == "auto" and jax.default_backend() != "cpu")
     out = Path(args.out)

@@ -256,3 +256,11 @@ def test_tables_summarise_the_last_tenth_by_hand(tmp_path, capsys):
     assert reproduce.main(["--tables", str(tmp_path / "missing")]) == 2
     assert reproduce.main(["--figures", str(tmp_path / "missing")]) == 2
     assert "missing: not a folder" in capsys.readouterr().err
+
+
+def test_trailing_mean_by_hand():
+    y = np.array([[1.0, 3.0, 5.0, 7.0], [0.0, 0.0, 6.0, 0.0]])
+    np.testing.assert_allclose(common.trailing_mean(y, 3),
+                               [[1.0, 2.0, 3.0, 5.0], [0.0, 0.0, 2.0, 2.0]])
+    np.testing.assert_array_equal(common.trailing_mean(y, 1), y)
+    np.testing.assert_allclose(common.trailing_mean(y, 10)[:, -1], y.mean(1))
