@@ -297,8 +297,11 @@ SHARDED = textwrap.dedent("""
 
 
 def test_seeds_sharded_over_four_devices_match_one_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
+    # the session's flags (conftest.py), with 4 host devices in place of any device count
+    flags = [f for f in os.environ.get("XLA_FLAGS", "").split()
+             if not f.startswith("--xla_force_host_platform_device_count")]
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               XLA_FLAGS=" ".join([*flags, "--xla_force_host_platform_device_count=4"]))
     code = SHARDED.replace("{tiny}", repr(TINY))
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                          text=True, timeout=540)
