@@ -109,9 +109,10 @@ def tables(folder: Path) -> int:
         runs = _run_dirs(cmp_dir)
         if not runs:
             continue
-        lines = []
+        lines, budgets = [], set()
         for run_dir in runs:
             x, ev = common.read_curves(run_dir, cols)
+            budgets.add(int(x[-1]))
             # evaluations after 90% of the run: each one closes a block of training, so at
             # 500k steps with one every 5k these are the 10 that close the last 50k steps
             last = x > 0.9 * x[-1]
@@ -121,7 +122,9 @@ def tables(folder: Path) -> int:
                          f"{_pm(team[:, 1:].mean(1), digits)} | "
                          f"{_pm(team_i[:, last].mean(1), digits)} | "
                          f"{_pm(ind[:, last].mean(1), 3)} | {_pm(team[:, -1], digits)} |")
-        print(f"## {cmp_dir.name}: {team.shape[0]} seeds, {int(x[-1]):,} env steps, "
+        steps = " or ".join(f"{b:,}" for b in sorted(budgets))
+        mixed = " (runs of different lengths!)" if len(budgets) > 1 else ""
+        print(f"## {cmp_dir.name}: {team.shape[0]} seeds, {steps} env steps{mixed}, "
               f"last tenth = {int(last.sum())} evaluations\n\n{TABLE_HEAD}")
         print("\n".join(lines) + "\n")
         n += 1
