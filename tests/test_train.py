@@ -297,7 +297,8 @@ SHARDED = textwrap.dedent("""
 
 
 def test_seeds_sharded_over_four_devices_match_one_device():
-    # the session's flags (conftest.py), with 4 host devices in place of any device count
+    # the session's XLA flags, with 4 host devices in place of the count that importing
+    # experiments may have set
     flags = [f for f in os.environ.get("XLA_FLAGS", "").split()
              if not f.startswith("--xla_force_host_platform_device_count")]
     env = dict(os.environ, JAX_PLATFORMS="cpu",
