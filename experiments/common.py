@@ -25,13 +25,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import NamedSharding, PartitionSpec
 
 import envs
 from irat_jax import config as cfg
 from irat_jax import make_train
 from irat_jax.config import CONFIG_FIELDS, METHODS, TrainConfig, preset
-from irat_jax.parallel import seed_mesh, usable_devices
+from irat_jax.parallel import over_runs, usable_devices
 
 DEFAULT_STEPS = 50_000  # a small default budget; the paper's runs are 2M-10M steps
 
@@ -507,13 +506,12 @@ def _program(config: TrainConfig, n_runs: int, env=None):
     within the process, so a resumed or repeated run in the same process (notebooks, tests)
     does not recompile."""
     trainer = make_train(config, env=env)
-    # runs sharded over the devices (CPU: one host device per core, see experiments/__init__)
+    # runs sharded over the devices (CPU: one host device per core, see experiments/__init__),
+    # looped or vmapped inside each as irat_jax.parallel.resolve_layout picks
     devices = usable_devices(n_runs)
-    sharding = NamedSharding(seed_mesh(devices), PartitionSpec("seeds"))
-    init = jax.jit(jax.vmap(lambda k, h: trainer.initial_eval(trainer.init(k, h))),
-                   in_shardings=sharding, out_shardings=sharding)
-    block_fn = jax.vmap(lambda s, h: trainer.run(s, h, 1))
-    block = jax.jit(block_fn, in_shardings=sharding, out_shardings=sharding)
+    init, sharding = over_runs(lambda k, h: trainer.initial_eval(trainer.init(k, h)), devices)
+    block_fn = jax.vmap(lambda s, h: trainer.run(s, h, 1))  # for shapes only
+    block, _ = over_runs(lambda s, h: trainer.run(s, h, 1), devices)
     hyper = jax.tree.map(lambda x: jax.ShapeDtypeStruct((n_runs,), np.float32,
                                                         sharding=sharding), config.hyper())
     keys = jax.ShapeDtypeStruct((n_runs,), jax.random.key(0).dtype, sharding=sharding)

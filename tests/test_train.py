@@ -281,12 +281,15 @@ SHARDED = textwrap.dedent("""
     config = preset("spread", "continuous", "ir", **{tiny})  # the smallest program
     trainer = make_train(config)
     keys = jax.random.split(jax.random.key(2), 4)
-    _, sharded = train_many(trainer, keys)
+    _, sharded = train_many(trainer, keys)  # auto layout: seeds looped in each CPU device
     _, single = train_many(trainer, keys, devices=jax.devices()[:1])
+    _, vmapped = train_many(trainer, keys, layout="vmap")  # the layout a GPU would get
     leaf = sharded["eval"]["eval/team_return"]
     assert len(leaf.sharding.device_set) == 4, leaf.sharding
-    for a, b in zip(jax.tree.leaves(sharded), jax.tree.leaves(single)):
+    for a, b, c in zip(jax.tree.leaves(sharded), jax.tree.leaves(single),
+                       jax.tree.leaves(vmapped), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-4, atol=1e-5)
     # a sweep point per seed: hyper leaves batched too (the same program)
     hyper = jax.tree.map(lambda x: jnp.full((4,), x), config.hyper())
     hyper = hyper.replace(lr=jnp.array([1e-4, 3e-4, 1e-3, 3e-3]))
@@ -294,6 +297,27 @@ SHARDED = textwrap.dedent("""
     assert swept["train"]["pi_I/surrogate"].shape == (4, config.n_updates)
     print("OK")
 """)
+
+
+def test_layouts_agree_and_auto_picks_map_on_cpu(irat):
+    """Seeds looped (``lax.map``, the CPU layout) or vmapped (the GPU layout) inside a device
+    give each seed's own run: the looped one bitwise, the vmapped one up to float rounding."""
+    from irat_jax.parallel import resolve_layout, train_many
+
+    config, trainer, train = irat
+    assert resolve_layout("auto", jax.devices("cpu")) == "map"
+    with pytest.raises(ValueError, match="valid layouts: auto, vmap, map"):
+        resolve_layout("pmap", jax.devices())
+    keys = jax.random.split(jax.random.key(5), 2)
+    one = jax.devices()[:1]
+    _, looped = train_many(trainer, keys, devices=one, layout="map")
+    _, vmapped = train_many(trainer, keys, devices=one, layout="vmap")
+    for i in range(2):
+        alone = train(keys[i])[1]
+        for a, b, c in zip(jax.tree.leaves(looped), jax.tree.leaves(vmapped),
+                           jax.tree.leaves(alone), strict=True):
+            np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(c))
+            np.testing.assert_allclose(np.asarray(b)[i], np.asarray(c), rtol=1e-4, atol=1e-5)
 
 
 def test_seeds_sharded_over_four_devices_match_one_device():
