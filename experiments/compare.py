@@ -10,6 +10,8 @@ Writes OUT/<method>/ (a run folder each), OUT/curves.png and OUT/summary.md.
 from __future__ import annotations
 
 import argparse
+import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -43,6 +45,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None,
                     help="folder (default: runs/compare-SCENARIO-ACTION-TIMESTAMP)")
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--continue", dest="cont", action="store_true",
+                    help="continue a comparison folder: methods whose summary.json says "
+                         "complete are kept, methods with a checkpoint resume from it, the "
+                         "rest start (a sweep that was stopped picks up where it was)")
     ap.add_argument("--fuse", action="store_true",
                     help="train the methods that share a program (irat and its ablations; "
                          "ir, tr, rs, transfer) side by side in one vmapped program: faster "
@@ -59,7 +65,11 @@ def main(argv=None) -> int:
                    for m in methods}
         out = Path(args.out) if args.out else Path("runs") / (
             f"compare-{args.scenario}-{args.action}-{time.strftime('%Y%m%d-%H%M%S')}")
-        common.prepare_out(out, args.overwrite)
+        if args.cont and args.fuse:
+            raise common.UsageError("--continue resumes one method at a time; drop --fuse")
+        if not args.cont:
+            common.prepare_out(out, args.overwrite)
+        out.mkdir(parents=True, exist_ok=True)
     except common.UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -71,13 +81,24 @@ def main(argv=None) -> int:
         groups.setdefault(config.program_key() if args.fuse else m, []).append(m)
     summaries = {}
     for group in groups.values():
+        resume = False
+        if args.cont:  # one method per group
+            m = group[0]
+            done = out / m / "summary.json"
+            if done.exists() and json.loads(done.read_text()).get("status") == "complete":
+                echo(f"== {m}: complete, kept")
+                summaries[m] = json.loads(done.read_text())
+                continue
+            resume = common.latest_checkpoint(out / m) is not None
+            if not resume and (out / m).exists():
+                shutil.rmtree(out / m)  # started, but nothing to resume from
         echo(f"== {', '.join(group)}")
         for m in group:
-            (out / m).mkdir()
+            (out / m).mkdir(exist_ok=resume)
         try:
             summaries.update(common.run_group(
                 {m: configs[m] for m in group}, args.seeds, args.seed,
-                {m: out / m for m in group}, quiet=args.quiet,
+                {m: out / m for m in group}, resume=resume, quiet=args.quiet,
                 checkpoint_every=args.checkpoint_every, echo=echo))
         except common.NonFiniteError as e:
             print(f"error: {', '.join(group)}: {e}", file=sys.stderr)

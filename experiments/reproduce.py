@@ -29,6 +29,7 @@ import numpy as np
 
 from experiments import common, compare
 from irat_jax import ABLATIONS, BASELINES
+from irat_jax.config import VARIANTS
 
 BUDGETS = {"paper": 2_000_000, "cpu": 500_000, "smoke": 20_000}
 SCENARIOS = ("predator_prey", "spread", "attack")
@@ -145,6 +146,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-ablations", action="store_true")
     ap.add_argument("--out", default="docs/results")
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--variant", default="reference", choices=VARIANTS,
+                    help="reference: what produced the paper's figures (the authors' KL mean, "
+                         "Attack's [0, xi] sigma clip); paper: the equations as written "
+                         "(default: %(default)s)")
     ap.add_argument("--fuse", default="auto", choices=("auto", "yes", "no"),
                     help="train the methods that share a program side by side in one "
                          "(compare --fuse); auto: on a GPU or TPU, not on a CPU, where "
@@ -173,13 +178,16 @@ def main(argv=None) -> int:
     for name, scenario, action, methods in jobs(scenarios, actions, not args.no_ablations):
         argv_c = ["--scenario", scenario, "--action", action, "--methods", methods,
                   "--seeds", str(args.seeds), "--steps", str(steps), "--out", str(out / name),
-                  "--checkpoint-every", "0", "--quiet"]
+                  "--variant", args.variant, "--quiet"]
         if args.budget != "paper":
             argv_c += ["--set", "scale_schedules=true"]
         if args.overwrite:
             argv_c.append("--overwrite")
         if fuse:
             argv_c.append("--fuse")
+        elif not args.overwrite:
+            # a stopped sweep continues: finished methods are kept, checkpointed ones resume
+            argv_c.append("--continue")
         print(f"== {name}: {methods}, {args.seeds} seeds x {steps:,} steps", flush=True)
         code = compare.main(argv_c)
         if code:
