@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -205,6 +206,21 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
             y = np.array([float(r[col] or "nan") for r in b])
             np.testing.assert_allclose(y, x, rtol=1e-4, atol=1e-5, err_msg=f"{m} {col}")
         assert json.loads((fused / m / "summary.json").read_text())["runs_in_program"] == 2
+
+    # --continue: a stopped sweep keeps its finished methods and resumes the others
+    cont = tmp_path / "cont"
+    shutil.copytree(out / "ir", cont / "ir")
+    kept = (cont / "ir" / "metrics.csv").stat().st_mtime_ns
+    config = common.build_config("attack", "tr", "continuous", 200, 2,
+                                 sets={"n_envs": 2, "epochs": 1, "eval_envs": 2})
+    (cont / "tr").mkdir()
+    stopped = common.run_group({"tr": config}, 2, 0, {"tr": cont / "tr"}, quiet=True,
+                               max_blocks=1, echo=lambda *a: None)
+    assert stopped["tr"]["status"] == "interrupted"
+    assert compare.main(args[:-1] + [str(cont), "--continue"]) == 0
+    assert (cont / "ir" / "metrics.csv").stat().st_mtime_ns == kept
+    assert read_csv(cont / "tr" / "metrics.csv") == read_csv(out / "tr" / "metrics.csv")
+    (cont / "curves.png").unlink()
 
     # the figures re-drawn from the run folders alone
     for cmp_dir in (out, fused):
