@@ -7,10 +7,9 @@ a device those runs are either
 * ``"vmap"``-ed: one program over a batch of runs (every matmul gains a batch dimension), the
   right choice on a GPU, whose cores would otherwise idle; or
 * ``"map"``-ped: looped one after another with ``lax.map``, the right choice on a CPU device,
-  which runs a program on one core. Measured on a 2-core Zen 4 (``benchmarks/bench_train.py``),
-  vmapping runs inside a CPU device costs 5-15% per run against looping them: the batched
-  program's working set (activations and gradients of every run at once) outgrows the
-  core's L2 cache, while the looped one keeps one run's in it.
+  which runs a program on one core. Measured on the 2-core development VM, 4 seeds over 2
+  devices took 7% longer vmapped than looped; the likely cause (not profiled) is the batched
+  program's working set, every run's activations and gradients at once.
 
 ``layout="auto"`` (the default everywhere) picks ``"map"`` when every device is a CPU and
 ``"vmap"`` otherwise. Either way every run's computation is independent of the others, so the
