@@ -99,7 +99,7 @@ def _timed(fn, state, repeats_times):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--scenario", default="predator_prey")
-    ap.add_argument("--action", default="continuous")
+    ap.add_argument("--action", default=None, help="default: the scenario's first")
     ap.add_argument("--method", default="irat")
     ap.add_argument("--seeds", default="1,4,16", help="comma-separated seed counts")
     ap.add_argument("--updates", type=int, default=25, help="updates per timed run")

@@ -12,6 +12,7 @@ from __future__ import annotations
 from envs.core import ACTION_TYPES, AutoReset, Done, MultiAgentEnv, Rewards, replace_params
 from envs.mpe import Attack, PredatorPrey, PredatorPreyPositive, Spread
 from envs.multiwalker import Multiwalker
+from envs.smax import SMAX3sVs5z, SMAX10mVs11m
 
 REGISTRY: dict[str, type[MultiAgentEnv]] = {
     "predator_prey": PredatorPrey,
@@ -19,6 +20,8 @@ REGISTRY: dict[str, type[MultiAgentEnv]] = {
     "spread": Spread,
     "attack": Attack,
     "multiwalker": Multiwalker,
+    "smax_3s_vs_5z": SMAX3sVs5z,
+    "smax_10m_vs_11m": SMAX10mVs11m,
 }
 
 
@@ -30,15 +33,25 @@ def names() -> list[str]:
     return sorted(REGISTRY)
 
 
-def make(name: str, action: str = "continuous", **param_overrides):
-    """Build ``(env, params)`` for a registered scenario.
+def default_action(name: str) -> str:
+    """The scenario's default action type: the first it supports."""
+    return REGISTRY[name].supported_actions[0]
+
+
+def make(name: str, action: str | None = None, **param_overrides):
+    """Build ``(env, params)`` for a registered scenario (``action``: its default if None).
 
     ``param_overrides`` replace fields of the scenario's default params; an unknown scenario,
     action type or parameter raises ``ValueError`` naming the valid choices.
     """
     if name not in REGISTRY:
         raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(names())}")
-    env = REGISTRY[name](action_type=action)
+    cls = REGISTRY[name]
+    action = cls.supported_actions[0] if action is None else action
+    if action not in cls.supported_actions:
+        raise ValueError(f"scenario {name!r} has no {action!r} actions; valid choices: "
+                         f"{', '.join(cls.supported_actions)}")
+    env = cls(action_type=action)
     params = replace_params(env.default_params(), param_overrides, name)
     return env, params
 
@@ -50,6 +63,7 @@ __all__ = [
     "Done",
     "MultiAgentEnv",
     "Rewards",
+    "default_action",
     "make",
     "names",
     "register",

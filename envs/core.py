@@ -15,8 +15,10 @@ changed, vmapped or swept without building a new object or recompiling for every
   per-agent ``individual`` array ``[n_agents]`` and a scalar ``team`` reward.
 * ``done`` is :class:`Done`: ``terminated`` (the task ended) and ``truncated`` (a time limit
   was reached) kept apart, so a learner can choose whether to bootstrap at a time limit.
-* ``env.global_state(obs)`` is the centralised critic's input: by default the concatenation
-  of all agents' observations in agent order, as in the reference code.
+* ``env.global_state(obs, state)`` is the centralised critic's input: by default the
+  concatenation of all agents' observations in agent order, as in the reference code.
+* ``env.action_mask(state)`` is ``[n_agents, action_dim]``: which discrete actions are
+  available (all, unless the env sets ``has_action_mask``, as SMAX does).
 
 :class:`AutoReset` is the one wrapper that resets finished episodes inside ``step``.
 """
@@ -180,6 +182,8 @@ class MultiAgentEnv:
     n_agents = 0
     obs_dim = 0
     params_cls = None
+    supported_actions = ACTION_TYPES  # the first is the scenario's default
+    has_action_mask = False  # True: ``action_mask(state)`` says which discrete actions exist
 
     def __post_init__(self):
         if self.action_type not in ACTION_TYPES:
@@ -223,9 +227,16 @@ class MultiAgentEnv:
     def step(self, key: jax.Array, state, actions: jax.Array, params):
         raise NotImplementedError
 
-    def global_state(self, obs: jax.Array) -> jax.Array:
-        """Centralised-critic input: all agents' observations concatenated, ``[state_dim]``."""
+    def global_state(self, obs: jax.Array, state=None) -> jax.Array:
+        """Centralised-critic input, ``[state_dim]``: by default all agents' observations
+        concatenated. An env whose critic needs more (SMAX's world state) overrides it and
+        reads ``state``; the trainer always calls this hook."""
         return obs.reshape(obs.shape[:-2] + (-1,))
+
+    def action_mask(self, state, params=None) -> jax.Array:
+        """``[n_agents, action_dim]`` bool: the actions available now. By default every
+        action (only envs with ``has_action_mask`` restrict them)."""
+        return jnp.ones((self.n_agents, self.action_dim), bool)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,7 +265,7 @@ class AutoReset:
         reset_obs, reset_state = self.env.reset(key_reset, params)
         over = done.episode_over
         pick = lambda fresh, cont: jnp.where(over, fresh, cont)
-        info = dict(info, final_obs=obs)
+        info = dict(info, final_obs=obs, final_global_state=self.env.global_state(obs, next_state))
         obs = pick(reset_obs, obs)
         next_state = jax.tree.map(pick, reset_state, next_state)
         return obs, next_state, rewards, done, info

@@ -538,8 +538,9 @@ def _first_non_finite(train_metrics: dict, state):
 def add_common_args(ap, method_default="irat"):
     ap.add_argument("--scenario", default="attack",
                     help=f"one of: {', '.join(envs.names())} (default: %(default)s)")
-    ap.add_argument("--action", default="continuous",
-                    help="continuous or discrete (default: %(default)s)")
+    ap.add_argument("--action", default=None,
+                    help="continuous or discrete (default: the scenario's first: continuous, "
+                         "or discrete for the SMAX maps)")
     ap.add_argument("--steps", type=int, default=DEFAULT_STEPS,
                     help="env steps per seed (default: %(default)s; the paper used 2M-10M)")
     ap.add_argument("--seeds", type=int, default=2,

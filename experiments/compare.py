@@ -63,6 +63,7 @@ def main(argv=None) -> int:
         configs = {m: common.build_config(args.scenario, m, args.action, args.steps,
                                           args.eval_every, args.variant, sets)
                    for m in methods}
+        args.action = next(iter(configs.values())).action
         out = Path(args.out) if args.out else Path("runs") / (
             f"compare-{args.scenario}-{args.action}-{time.strftime('%Y%m%d-%H%M%S')}")
         if args.cont and args.fuse:

@@ -298,7 +298,7 @@ class TrainConfig:
             raise ValueError(
                 f"unknown scenario {self.scenario!r}; valid scenarios: {', '.join(envs.names())}"
             )
-        choice("action", envs.ACTION_TYPES)
+        choice("action", envs.REGISTRY[self.scenario].supported_actions)
         get_method(self.method)
         choice("activation", ACTIVATIONS)
         choice("log_std", LOG_STD)
@@ -383,6 +383,26 @@ PRESETS[("multiwalker", "continuous")] = dict(
     xi_updates=1500, alpha_start=0.0, alpha_end=1.0, alpha_updates=1500,
     beta_start=1.5, beta_end=0.5, beta_updates=1500, zeta_updates=1500,
     schedule_reference_updates=1500)
+# SMAC (appendix C.3, the authors' smac_<map>_irat.sh and the baselines' smac_<map>.sh):
+# 8 rollout threads x 400 steps = 3,200 steps per update; the schedules' "episodes" are
+# updates and span the whole run (1000 updates = 3.2M steps, 1250 = 4.0M). The fork's
+# defaults apply otherwise: ReLU, lr 5e-4, entropy 0.01 (constant), ValueNorm (no PopArt),
+# chunks of 10. Transfer switches at 500 of 1000 updates (change_reward_episode).
+# Evaluation plays one episode limit. Not reproduced: the 3s_vs_5z script turns the GRU off
+# (its --use_recurrent_policy is a store_false flag) and stacks 4 frames; here the GRU stays.
+_SMAC = dict(n_envs=8, rollout_len=400, n_minibatches=1, chunk_len=10, activation="relu",
+             value_norm="running", lr=5e-4, ent_start=0.01, ent_end=0.01, eval_every=10,
+             eval_envs=8, transfer_switch=0.5)
+PRESETS[("smax_3s_vs_5z", "discrete")] = dict(
+    _SMAC, total_steps=3_200_000, epochs=15, clip_eps=0.05, eval_steps=250,
+    xi_start=1.0, xi_end=0.05, zeta_start=0.05, zeta_end=0.05, alpha_start=0.0,
+    alpha_end=0.5, beta_start=9.0, beta_end=1.0, schedule_reference_updates=1000,
+    **{f"{k}_updates": 1000 for k in ("xi", "zeta", "alpha", "beta", "ent")})
+PRESETS[("smax_10m_vs_11m", "discrete")] = dict(
+    _SMAC, total_steps=4_000_000, epochs=10, clip_eps=0.2, eval_steps=150,
+    xi_start=0.5, xi_end=0.2, zeta_start=0.2, zeta_end=0.2, alpha_start=0.0,
+    alpha_end=0.1, beta_start=30.0, beta_end=2.0, schedule_reference_updates=1250,
+    **{f"{k}_updates": 1250 for k in ("xi", "zeta", "alpha", "beta", "ent")})
 # No discrete positive-reward script exists; it uses the discrete Predator-Prey values.
 PRESETS[("predator_prey_positive", "discrete")] = PRESETS[("predator_prey", "discrete")]
 
@@ -396,9 +416,10 @@ REFERENCE_VARIANT: dict[tuple[str, str], dict] = {
 VARIANTS = ("paper", "reference")
 
 
-def preset(scenario: str, action: str = "continuous", method: str = "irat",
+def preset(scenario: str, action: str | None = None, method: str = "irat",
            variant: str = "paper", **overrides) -> TrainConfig:
-    """The paper's configuration for a scenario, then ``overrides`` on top.
+    """The paper's configuration for a scenario, then ``overrides`` on top. ``action``:
+    the scenario's default action type if None (continuous, or discrete for SMAX).
 
     ``variant="reference"`` also applies the reference code's departures from the paper's
     equations (see ``REFERENCE_VARIANT``).
@@ -406,6 +427,10 @@ def preset(scenario: str, action: str = "continuous", method: str = "irat",
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; valid variants: {', '.join(VARIANTS)}")
     check_fields(overrides)
+    import envs
+
+    if scenario in envs.REGISTRY and action is None:
+        action = envs.default_action(scenario)
     values = dict(PRESETS.get((scenario, action), {}))
     if variant == "reference":
         values.update(REFERENCE_VARIANT.get((scenario, action), {}))

@@ -258,6 +258,16 @@ def kl(p: DistParams, q: DistParams, discrete: bool, reduction: str = "sum"):
     return jnp.sum(k, axis=-1) if reduction == "sum" else jnp.mean(k, axis=-1)
 
 
+MASKED_LOGIT = -1e9  # an unavailable action's logit: probability 0 in float32
+
+
+def mask_logits(p: DistParams, mask) -> DistParams:
+    """Logits of unavailable actions (``mask`` False) set to ``MASKED_LOGIT``. Their
+    probability is then exactly 0, so they are never sampled or chosen, and they add
+    nothing to the entropy or to a KL between two policies masked alike."""
+    return DistParams(jnp.where(mask, p.a, MASKED_LOGIT), p.b)
+
+
 def sample(p: DistParams, key, discrete: bool):
     return distribution(p, discrete).sample(seed=key)
 

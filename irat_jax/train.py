@@ -66,6 +66,8 @@ class RunnerState:
 @struct.dataclass
 class Transition:
     obs: jax.Array
+    global_state: jax.Array  # [E, state_dim]: env.global_state, the global critics' input
+    mask: jax.Array  # [E, N, A] available actions (all True without env masks)
     start: jax.Array
     actor_h: jax.Array
     critic_h: tuple
@@ -93,7 +95,9 @@ class Trainer:
         self.env_params = env_params
         self.env = envs.AutoReset(env)
         self.n_agents, self.obs_dim = env.n_agents, env.obs_dim
+        self.state_dim = env.state_dim
         self.discrete = env.discrete
+        self.masked = bool(env.has_action_mask)
         self.K = m.n_actors
         self.streams = m.critics
         # Input of each critic: the global state, except Multi-Critic/PCGrad's individual
@@ -112,13 +116,29 @@ class Trainer:
     def _critic_rows(self, local: bool, n_env: int) -> int:
         return n_env * self.n_agents if local else n_env
 
-    def _critic_input(self, obs, local: bool):
-        """``obs [..., E, N, O]`` -> critic input ``[..., rows, F]``."""
-        lead = obs.shape[:-3]
-        e = obs.shape[-3]
+    def _critic_input(self, obs, global_state, local: bool):
+        """Critic input ``[rows, F]``: ``obs [E, N, O]`` per agent (local) or the env's
+        ``global_state [E, state_dim]``."""
         if local:
-            return obs.reshape(lead + (e * self.n_agents, self.obs_dim))
-        return obs.reshape(lead + (e, self.n_agents * self.obs_dim))
+            return obs.reshape((-1, self.obs_dim))
+        return global_state
+
+    def _env_views(self, obs, env_state):
+        """``(global_state [E, state_dim], mask [E, N, A])`` of a batch of envs, through the
+        env's hooks (so an env that defines its own global state is never bypassed)."""
+        gs = jax.vmap(self.env.global_state)(obs, env_state)
+        if self.masked:
+            mask = jax.vmap(self.env.action_mask, in_axes=(0, None))(env_state, self.env_params)
+        else:
+            mask = jnp.ones(obs.shape[:2] + (self.actor.action_dim,), bool)
+        return gs, mask
+
+    def _masked(self, dist, mask):
+        """Unavailable discrete actions get no probability (sampling, log-probs, entropy and
+        KL all read the masked logits); a no-op without env masks."""
+        if not self.masked:
+            return dist
+        return nets.mask_logits(dist, mask)
 
     def _critic_start(self, start, local: bool):
         """Episode-start flags ``[..., E]`` -> ``[..., rows]``."""
@@ -178,7 +198,7 @@ class Trainer:
             actors = jax.tree.map(lambda p: jnp.stack([p] * self.K), one)
         critics = []
         for i, local in enumerate(self.critic_local):
-            width = self.obs_dim if local else self.obs_dim * self.n_agents
+            width = self.obs_dim if local else self.state_dim
             # IRAT's two critics start identical (the reference deep-copies the policy).
             k = k_critics[0] if (self.K == 2 and c.same_init) else k_critics[i]
             critics.append(self.critic.init(k, dummy_h, jnp.zeros((1, 1, width)), dummy_start))
@@ -204,10 +224,10 @@ class Trainer:
         )
 
     # ------------------------------------------------------------------ rollout
-    def _values(self, params, critic_h, obs, start, norms):
+    def _values(self, params, critic_h, obs, global_state, start, norms):
         """One critic step for every critic: new hidden states, normalised and raw values."""
         hs, vs = self._apply_critics(params.critics, [
-            (critic_h[i], self._critic_input(obs, local)[None],
+            (critic_h[i], self._critic_input(obs, global_state, local)[None],
              self._critic_start(start, local)[None])
             for i, local in enumerate(self.critic_local)
         ])
@@ -223,14 +243,17 @@ class Trainer:
             k_act, k_env = jax.random.split(key)
             p = rs.params
             start_rows = jnp.repeat(rs.start, N)
+            global_state, mask = self._env_views(rs.obs, rs.env_state)
             actor_h, dist = self._apply_actors(
                 p.actors, rs.actor_h, rs.obs.reshape(1, E * N, -1), start_rows[None]
             )
             dist = jax.tree.map(lambda x: x[:, 0], dist)  # [K, E*N, A]
+            dist = self._masked(dist, mask.reshape(1, E * N, -1))
             behaviour = jax.tree.map(lambda x: x[0], dist)
             action = nets.sample(behaviour, k_act, self.discrete)
             logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
-            critic_h, values, _ = self._values(p, rs.critic_h, rs.obs, rs.start, rs.value_norms)
+            critic_h, values, _ = self._values(p, rs.critic_h, rs.obs, global_state, rs.start,
+                                               rs.value_norms)
             env_action = action.reshape((E, N) + action.shape[1:])
             obs, env_state, rew, done, info = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
                 jax.random.split(k_env, E), rs.env_state, env_action, self.env_params
@@ -238,7 +261,8 @@ class Trainer:
             over = done.episode_over
             if c.bootstrap_truncation:
                 _, final_values, _ = self._values(
-                    p, critic_h, info["final_obs"], jnp.zeros_like(over), rs.value_norms
+                    p, critic_h, info["final_obs"], info["final_global_state"],
+                    jnp.zeros_like(over), rs.value_norms
                 )
             else:
                 final_values = values
@@ -250,7 +274,8 @@ class Trainer:
             finished = (over, ep)
             keep = lambda x: jnp.where(over, 0.0, x)
             transition = Transition(
-                obs=rs.obs, start=rs.start, actor_h=rs.actor_h, critic_h=rs.critic_h,
+                obs=rs.obs, global_state=global_state, mask=mask, start=rs.start,
+                actor_h=rs.actor_h, critic_h=rs.critic_h,
                 action=action, logp=logp, dist=dist, values=values, final_values=final_values,
                 reward_individual=rew.individual, reward_team=rew.team,
                 terminated=done.terminated, truncated=done.truncated,
@@ -300,8 +325,9 @@ class Trainer:
         """Per critic: normalised values and targets, standardised advantages ``[T, E, N]``;
         value normalisers updated, PopArt heads rescaled."""
         c = self.config
+        last_state, _ = self._env_views(rs.obs, rs.env_state)
         _, last_values, last_raw = self._values(
-            rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms
+            rs.params, rs.critic_h, rs.obs, last_state, rs.start, rs.value_norms
         )
         over = traj.terminated | traj.truncated
         terminal = traj.terminated if c.bootstrap_truncation else over
@@ -381,6 +407,8 @@ class Trainer:
         reset = self._sequences(traj.start | first, True).at[0].set(True)
         seq = {
             "obs": self._sequences(traj.obs),
+            "global_state": self._sequences(traj.global_state),
+            "mask": self._sequences(traj.mask, True),
             "reset": reset,
             "valid": self._sequences(jnp.ones((T, E), jnp.float32)),
             "action": self._sequences(rows(traj.action)),
@@ -401,6 +429,7 @@ class Trainer:
             actor_params, jnp.zeros_like(h_reset[:, 0]), mb["obs"].reshape(L, S * N, -1),
             jnp.repeat(mb["reset"], N, axis=1), h_reset,
         )
+        dist = self._masked(dist, mb["mask"].reshape(1, L, S * N, -1))
         return jax.tree.map(lambda x: x.reshape((self.K, L, S, N) + x.shape[3:]), dist)
 
     def _critic_values(self, critic_params, mb):
@@ -410,7 +439,7 @@ class Trainer:
         reset_rows = jnp.repeat(mb["reset"], N, axis=1)
         inputs = [
             (jnp.zeros((S * N if local else S, c.hidden)),
-             mb["obs"].reshape(L, S * N, -1) if local else mb["obs"].reshape(L, S, -1),
+             mb["obs"].reshape(L, S * N, -1) if local else mb["global_state"],
              reset_rows if local else mb["reset"],
              mb["critic_h"][i].reshape(L, -1, c.hidden))
             for i, local in enumerate(self.critic_local)
@@ -601,6 +630,7 @@ class Trainer:
                 h, dist = self.actor.apply(
                     actor_params, h, obs.reshape(1, E * N, -1), jnp.repeat(start, N)[None]
                 )
+                dist = self._masked(dist, self._env_views(obs, st)[1].reshape(1, E * N, -1))
                 a = nets.mode(jax.tree.map(lambda x: x[0], dist), self.discrete)
                 obs, st, rew, done, _ = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
                     jax.random.split(key, E), st, a.reshape((E, N) + a.shape[1:]),

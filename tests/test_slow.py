@@ -44,9 +44,9 @@ PROGRAMS = ("irat", "ir", "multi_critic", "pcgrad")  # every method is one of th
 @pytest.mark.parametrize("scenario", sorted(envs.REGISTRY))
 @pytest.mark.parametrize("action", ["continuous", "discrete"])
 def test_every_method_scenario_action(scenario, action):
-    if scenario == "multiwalker":
-        if action == "discrete":
-            pytest.skip("Multiwalker is continuous only")
+    if action not in envs.REGISTRY[scenario].supported_actions:
+        pytest.skip(f"{scenario} has no {action} actions")
+    if scenario == "multiwalker" or scenario.startswith("smax"):
         tiny = dict(TINY, rollout_len=20, eval_steps=20)
     else:
         tiny = TINY

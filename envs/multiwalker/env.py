@@ -224,6 +224,7 @@ class Multiwalker(MultiAgentEnv):
     obs_dim = 31 + MAX_AGENTS
     continuous_action_dim = 4
     params_cls = MultiwalkerParams
+    supported_actions = ("continuous",)
 
     def __post_init__(self):
         if self.action_type != "continuous":
