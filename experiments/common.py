@@ -88,6 +88,10 @@ def build_config(scenario, method, action, steps, eval_every=None, variant="pape
     if steps is not None and steps <= 0:
         raise UsageError(f"--steps must be positive, got {steps}")
     overrides = dict(sets or {})
+    for name, flag in (("scenario", "--scenario"), ("action", "--action"),
+                       ("method", "--method")):
+        if name in overrides:
+            raise UsageError(f"--set {name}=...: choose the {name} with {flag}, not --set")
     if steps is not None:
         overrides["total_steps"] = steps
     if eval_every is not None:
@@ -100,9 +104,12 @@ def build_config(scenario, method, action, steps, eval_every=None, variant="pape
         raise UsageError(str(e)) from None
 
 
-def check_seeds(seeds: int):
+def check_seeds(seeds: int, checkpoint_every: int = 0):
     if seeds <= 0:
         raise UsageError(f"--seeds must be a positive integer, got {seeds}")
+    if checkpoint_every < 0:
+        raise UsageError(f"--checkpoint-every must be 0 (no checkpoints) or a positive number "
+                         f"of evaluations, got {checkpoint_every}")
 
 
 def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:

@@ -57,7 +57,7 @@ def main(argv=None) -> int:
                          "folder keeps its last good checkpoint")
     args = ap.parse_args(argv)
     try:
-        common.check_seeds(args.seeds)
+        common.check_seeds(args.seeds, args.checkpoint_every)
         methods = parse_methods(args.methods)
         sets = common.parse_sets(args.set)
         configs = {m: common.build_config(args.scenario, m, args.action, args.steps,

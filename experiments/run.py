@@ -39,7 +39,7 @@ def main(argv=None) -> int:
             config, seeds = common.load_run_config(out)
             n_seeds, base = len(seeds), seeds[0]
         else:
-            common.check_seeds(args.seeds)
+            common.check_seeds(args.seeds, args.checkpoint_every)
             config = common.build_config(args.scenario, args.method, args.action, args.steps,
                                          args.eval_every, args.variant,
                                          common.parse_sets(args.set))

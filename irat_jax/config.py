@@ -391,7 +391,7 @@ PRESETS[("multiwalker", "continuous")] = dict(
 # Evaluation plays one episode limit. Not reproduced: the 3s_vs_5z script turns the GRU off
 # (its --use_recurrent_policy is a store_false flag) and stacks 4 frames; here the GRU stays.
 _SMAC = dict(n_envs=8, rollout_len=400, n_minibatches=1, chunk_len=10, activation="relu",
-             value_norm="running", lr=5e-4, ent_start=0.01, ent_end=0.01, eval_every=10,
+             value_norm="running", lr=5e-4, ent_start=0.01, ent_end=0.01, eval_every=5,
              eval_envs=8, transfer_switch=0.5)
 PRESETS[("smax_3s_vs_5z", "discrete")] = dict(
     _SMAC, total_steps=3_200_000, epochs=15, clip_eps=0.05, eval_steps=250,

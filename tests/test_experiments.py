@@ -93,6 +93,11 @@ def test_existing_folder_is_not_overwritten(finished, capsys):
     (["--set", "xi_end=-1"], "xi_end must be >= 0"),
     (["--steps", "100", "--eval-every", "50"], "shorter than one evaluation interval"),
     (["--action", "hover"], "action='hover' is not valid; choose one of: continuous"),
+    (["--scenario", "multiwalker", "--action", "discrete"],
+     "action='discrete' is not valid; choose one of: continuous"),
+    (["--scenario", "smax_3s_vs_5z", "--action", "continuous"], "choose one of: discrete"),
+    (["--set", "scenario=spread"], "choose the scenario with --scenario"),
+    (["--checkpoint-every", "-1"], "--checkpoint-every must be 0"),
 ])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
     out = tmp_path / "never"
