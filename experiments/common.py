@@ -337,7 +337,12 @@ def load_checkpoint(path: Path, template_state, evals_t, train_t):
         {"state": _to_saveable(template_state), "evals": evals_t, "train": train_t,
          "block": np.zeros((), np.int64)},
     )
-    restored = ocp.StandardCheckpointer().restore(path.resolve(), abstract)
+    try:
+        restored = ocp.StandardCheckpointer().restore(path.resolve(), abstract)
+    except Exception as e:  # orbax raises many kinds; the user needs the folder, not the trace
+        raise UsageError(f"checkpoint {str(path)!r} cannot be read ({type(e).__name__}); it "
+                         f"is the only one kept, so the run cannot resume: start it again "
+                         f"with --overwrite") from None
     return _from_saved(restored["state"]), restored["evals"], restored["train"], \
         int(restored["block"])
 
