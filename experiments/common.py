@@ -264,9 +264,25 @@ def trailing_mean(y, k: int):
     return (c - lagged) / np.minimum(np.arange(1, y.shape[1] + 1), k)
 
 
+BAND_MIN_SEEDS = 5  # fewer seeds are drawn one by one: no interval from 2-4 is worth a band
+
+
+def bootstrap_band(y, confidence: float = 0.95):
+    """Percentile-bootstrap interval of the mean across seeds at every x (``y [S, X]``): it
+    stays within the range of the data, unlike a t-interval from few seeds. Fixed resampling
+    seed, so a figure re-draws identically."""
+    from scipy.stats import bootstrap
+
+    res = bootstrap((np.asarray(y, np.float64),), np.mean, axis=0, n_resamples=2000,
+                    confidence_level=confidence, method="percentile",
+                    rng=np.random.default_rng(0))
+    return res.confidence_interval.low, res.confidence_interval.high
+
+
 def plot_curves(path: Path, curves: dict, title: str, smooth: int = 1):
     """The paper's figure-2 layout: team return per episode (top) and exp of the mean
-    individual reward per step (bottom) against env steps; mean and 95% band across seeds.
+    individual reward per step (bottom) against env steps; the mean across seeds, with each
+    seed drawn thin when there are fewer than ``BAND_MIN_SEEDS``, else a bootstrap band.
     ``curves``: label -> (env_steps [E], team [S, E], exp_individual [S, E]). With ``smooth``
     > 1 each seed's curve is first a trailing mean over that many evaluations, and the
     title says so."""
@@ -276,19 +292,32 @@ def plot_curves(path: Path, curves: dict, title: str, smooth: int = 1):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 1, figsize=(6, 6.5), sharex=True)
+    counts = set()
     for label, (x, team, ind) in curves.items():
         for ax, y in zip(axes, (team, ind), strict=True):
             y = trailing_mean(y, smooth)
             m = y.mean(0)
-            ax.plot(x, m, label=label)
-            if y.shape[0] > 1:
-                half = _t95(y.shape[0]) * y.std(0, ddof=1) / math.sqrt(y.shape[0])
-                ax.fill_between(x, m - half, m + half, alpha=0.2)
+            (line,) = ax.plot(x, m, label=label)
+            n_seeds = y.shape[0]
+            counts.add(n_seeds)
+            if 1 < n_seeds < BAND_MIN_SEEDS:  # too few for a band: the seeds themselves
+                for seed_curve in y:
+                    ax.plot(x, seed_curve, color=line.get_color(), lw=0.6, alpha=0.35)
+            elif n_seeds >= BAND_MIN_SEEDS:
+                low, high = bootstrap_band(y)
+                ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2)
     axes[0].set_ylabel("team reward per episode")
     axes[1].set_ylabel("exp(mean individual reward per step)")
     axes[1].set_xlabel("environment steps")
-    axes[0].set_title(title if smooth <= 1 else
-                      f"{title}\ntrailing mean of {smooth} evaluations per seed")
+    few, many = min(counts), max(counts)
+    spread = "; ".join(
+        ([f"thin lines: each seed (under {BAND_MIN_SEEDS})"] if few > 1 and few < BAND_MIN_SEEDS
+         else []) + (["band: 95% bootstrap interval"] if many >= BAND_MIN_SEEDS else []))
+    seeds = f"{few}" if few == many else f"{few}-{many}"
+    note = f"mean of {seeds} seed(s)" + (f"; {spread}" if spread else "")
+    if smooth > 1:
+        note += f"; trailing mean of {smooth} evaluations per seed"
+    axes[0].set_title(f"{title}\n{note}", fontsize=9)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")

@@ -14,6 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 import envs
 from envs.mpe.attack import Attack
@@ -300,3 +303,14 @@ def test_trailing_mean_by_hand():
                                [[1.0, 2.0, 3.0, 5.0], [0.0, 0.0, 2.0, 2.0]])
     np.testing.assert_array_equal(common.trailing_mean(y, 1), y)
     np.testing.assert_allclose(common.trailing_mean(y, 10)[:, -1], y.mean(1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(5, 9), st.integers(1, 6)),
+              elements=st.floats(0, 100)))
+def test_bootstrap_band_stays_within_the_data(y):
+    """Unlike a t-band from few seeds, the band never leaves the range of the seeds' values
+    (team returns and exp(individual reward) cannot be negative)."""
+    low, high = common.bootstrap_band(y)
+    assert np.all(low >= y.min(0) - 1e-9) and np.all(high <= y.max(0) + 1e-9)
+    assert np.all(low <= high + 1e-9)

@@ -175,6 +175,8 @@ def test_determinism_and_vmap_over_envs():
 class MarkedSpread(Spread):
     """Spread whose global state is a marker, to see that the trainer reads the hook."""
 
+    global_state_from_obs = False
+
     def global_state(self, obs, state=None):
         return jnp.full((self.state_dim,), 7.0) + state.t * 0  # reads the state
 
