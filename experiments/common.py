@@ -310,14 +310,13 @@ def plot_curves(path: Path, curves: dict, title: str, smooth: int = 1):
     axes[1].set_ylabel("exp(mean individual reward per step)")
     axes[1].set_xlabel("environment steps")
     few, many = min(counts), max(counts)
-    spread = "; ".join(
-        ([f"thin lines: each seed (under {BAND_MIN_SEEDS})"] if few > 1 and few < BAND_MIN_SEEDS
-         else []) + (["band: 95% bootstrap interval"] if many >= BAND_MIN_SEEDS else []))
     seeds = f"{few}" if few == many else f"{few}-{many}"
-    note = f"mean of {seeds} seed(s)" + (f"; {spread}" if spread else "")
+    lines = [title, f"mean of {seeds} seed(s)"
+             + ("; thin lines: each seed" if 1 < few < BAND_MIN_SEEDS else "")
+             + ("; band: 95% bootstrap interval" if many >= BAND_MIN_SEEDS else "")]
     if smooth > 1:
-        note += f"; trailing mean of {smooth} evaluations per seed"
-    axes[0].set_title(f"{title}\n{note}", fontsize=9)
+        lines.append(f"each seed a trailing mean of {smooth} evaluations")
+    axes[0].set_title("\n".join(lines), fontsize=9)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")
