@@ -184,6 +184,7 @@ class MultiAgentEnv:
     params_cls = None
     supported_actions = ACTION_TYPES  # the first is the scenario's default
     has_action_mask = False  # True: ``action_mask(state)`` says which discrete actions exist
+    global_state_from_obs = True  # False: ``global_state`` reads the env state too
 
     def __post_init__(self):
         if self.action_type not in ACTION_TYPES:

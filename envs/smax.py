@@ -136,6 +136,7 @@ class SMAXEnv(MultiAgentEnv):
         return int(shape.shape[-1])
 
     has_action_mask = True
+    global_state_from_obs = False  # SMAX's world state is not a function of the observations
 
     def default_params(self):
         return SMAXParams(max_steps=MAPS[self.map_name])

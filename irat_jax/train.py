@@ -66,8 +66,10 @@ class RunnerState:
 @struct.dataclass
 class Transition:
     obs: jax.Array
-    global_state: jax.Array  # [E, state_dim]: env.global_state, the global critics' input
-    mask: jax.Array  # [E, N, A] available actions (all True without env masks)
+    # [E, state_dim]: env.global_state, the global critics' input; None when the env's
+    # global state is a function of the observations alone (recomputed from ``obs``)
+    global_state: jax.Array | None
+    mask: jax.Array | None  # [E, N, A] available actions; None without env masks
     start: jax.Array
     actor_h: jax.Array
     critic_h: tuple
@@ -98,6 +100,9 @@ class Trainer:
         self.state_dim = env.state_dim
         self.discrete = env.discrete
         self.masked = bool(env.has_action_mask)
+        # The default hook reads only the observations: then the global state is not stored
+        # in the rollout but recomputed from the stored observations by the same hook.
+        self.state_from_obs = bool(env.global_state_from_obs)
         self.K = m.n_actors
         self.streams = m.critics
         # Input of each critic: the global state, except Multi-Critic/PCGrad's individual
@@ -127,10 +132,9 @@ class Trainer:
         """``(global_state [E, state_dim], mask [E, N, A])`` of a batch of envs, through the
         env's hooks (so an env that defines its own global state is never bypassed)."""
         gs = jax.vmap(self.env.global_state)(obs, env_state)
+        mask = None
         if self.masked:
             mask = jax.vmap(self.env.action_mask, in_axes=(0, None))(env_state, self.env_params)
-        else:
-            mask = jnp.ones(obs.shape[:2] + (self.actor.action_dim,), bool)
         return gs, mask
 
     def _masked(self, dist, mask):
@@ -248,7 +252,7 @@ class Trainer:
                 p.actors, rs.actor_h, rs.obs.reshape(1, E * N, -1), start_rows[None]
             )
             dist = jax.tree.map(lambda x: x[:, 0], dist)  # [K, E*N, A]
-            dist = self._masked(dist, mask.reshape(1, E * N, -1))
+            dist = self._masked(dist, mask.reshape(1, E * N, -1) if self.masked else None)
             behaviour = jax.tree.map(lambda x: x[0], dist)
             action = nets.sample(behaviour, k_act, self.discrete)
             logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
@@ -274,7 +278,8 @@ class Trainer:
             finished = (over, ep)
             keep = lambda x: jnp.where(over, 0.0, x)
             transition = Transition(
-                obs=rs.obs, global_state=global_state, mask=mask, start=rs.start,
+                obs=rs.obs, global_state=None if self.state_from_obs else global_state,
+                mask=mask, start=rs.start,
                 actor_h=rs.actor_h, critic_h=rs.critic_h,
                 action=action, logp=logp, dist=dist, values=values, final_values=final_values,
                 reward_individual=rew.individual, reward_team=rew.team,
@@ -407,8 +412,9 @@ class Trainer:
         reset = self._sequences(traj.start | first, True).at[0].set(True)
         seq = {
             "obs": self._sequences(traj.obs),
-            "global_state": self._sequences(traj.global_state),
-            "mask": self._sequences(traj.mask, True),
+            "global_state": (None if self.state_from_obs
+                             else self._sequences(traj.global_state)),
+            "mask": self._sequences(traj.mask, True) if self.masked else None,
             "reset": reset,
             "valid": self._sequences(jnp.ones((T, E), jnp.float32)),
             "action": self._sequences(rows(traj.action)),
@@ -429,7 +435,8 @@ class Trainer:
             actor_params, jnp.zeros_like(h_reset[:, 0]), mb["obs"].reshape(L, S * N, -1),
             jnp.repeat(mb["reset"], N, axis=1), h_reset,
         )
-        dist = self._masked(dist, mb["mask"].reshape(1, L, S * N, -1))
+        if self.masked:
+            dist = self._masked(dist, mb["mask"].reshape(1, L, S * N, -1))
         return jax.tree.map(lambda x: x.reshape((self.K, L, S, N) + x.shape[3:]), dist)
 
     def _critic_values(self, critic_params, mb):
@@ -437,9 +444,11 @@ class Trainer:
         c = self.config
         L, S, N = mb["valid"].shape[0], mb["valid"].shape[1], self.n_agents
         reset_rows = jnp.repeat(mb["reset"], N, axis=1)
+        global_state = (self.env.global_state(mb["obs"]) if self.state_from_obs
+                        else mb["global_state"])  # [L, S, state_dim]
         inputs = [
             (jnp.zeros((S * N if local else S, c.hidden)),
-             mb["obs"].reshape(L, S * N, -1) if local else mb["global_state"],
+             mb["obs"].reshape(L, S * N, -1) if local else global_state,
              reset_rows if local else mb["reset"],
              mb["critic_h"][i].reshape(L, -1, c.hidden))
             for i, local in enumerate(self.critic_local)
@@ -630,7 +639,9 @@ class Trainer:
                 h, dist = self.actor.apply(
                     actor_params, h, obs.reshape(1, E * N, -1), jnp.repeat(start, N)[None]
                 )
-                dist = self._masked(dist, self._env_views(obs, st)[1].reshape(1, E * N, -1))
+                if self.masked:
+                    mask = self._env_views(obs, st)[1]
+                    dist = self._masked(dist, mask.reshape(1, E * N, -1))
                 a = nets.mode(jax.tree.map(lambda x: x[0], dist), self.discrete)
                 obs, st, rew, done, _ = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
                     jax.random.split(key, E), st, a.reshape((E, N) + a.shape[1:]),
