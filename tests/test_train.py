@@ -192,12 +192,13 @@ def test_popart_update_preserves_unnormalised_values(irat):
     # the first update moves the fresh statistics (mean 0, std 0.1) to the first returns'
     rs, traj, _ = jax.jit(trainer._rollout)(rs)
     values = jax.jit(trainer._values)
-    _, _, raw_before = values(rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms)
+    gs = trainer._env_views(rs.obs, rs.env_state)[0]  # the critics' input, env.global_state
+    _, _, raw_before = values(rs.params, rs.critic_h, rs.obs, gs, rs.start, rs.value_norms)
     rs2, _, _ = jax.jit(trainer._targets)(rs, traj, trainer.config.hyper())
     moved = [abs(float(a.moments()[0] - b.moments()[0]))
              for a, b in zip(rs.value_norms, rs2.value_norms, strict=True)]
     assert min(moved) > 1e-2
-    _, _, raw_after = values(rs2.params, rs.critic_h, rs.obs, rs.start, rs2.value_norms)
+    _, _, raw_after = values(rs2.params, rs.critic_h, rs.obs, gs, rs.start, rs2.value_norms)
     for b, a in zip(raw_before, raw_after, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
 
@@ -366,7 +367,9 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     reward = {"ir": r_i, "tr": np.broadcast_to(r_t, r_i.shape), "rs": r_i + 0.5 * r_t}[method]
     mean, std = (float(x) for x in norm.moments())
     raw = np.asarray(traj.values[0]) * std + mean  # [T, E], one value per env
-    _, _, last = jax.jit(trainer._values)(rs.params, rs.critic_h, rs.obs, rs.start, rs.value_norms)
+    gs = trainer._env_views(rs.obs, rs.env_state)[0]
+    _, _, last = jax.jit(trainer._values)(rs.params, rs.critic_h, rs.obs, gs, rs.start,
+                                          rs.value_norms)
     v_next = np.concatenate([raw[1:], np.asarray(last[0])[None]], 0)
     done = np.asarray(traj.terminated | traj.truncated, np.float32)[..., None]
     N = trainer.n_agents
