@@ -206,6 +206,4 @@ def test_trainer_on_3s_vs_5z_never_samples_an_unavailable_action():
         assert flat[np.arange(a.size), a.reshape(-1)].all()
         seen_unavailable += int((~flat).sum())
     assert seen_unavailable > 0  # the masks did exclude actions
-    _, metrics = jax.jit(trainer.train)(jax.random.key(2))
-    for path, leaf in jax.tree_util.tree_leaves_with_path(metrics):
-        assert bool(jnp.all(jnp.isfinite(leaf))), jax.tree_util.keystr(path)
+    # (every method training on both maps, finite: tests/test_slow.py)

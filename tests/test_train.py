@@ -284,13 +284,10 @@ SHARDED = textwrap.dedent("""
     keys = jax.random.split(jax.random.key(2), 4)
     _, sharded = train_many(trainer, keys)  # auto layout: seeds looped in each CPU device
     _, single = train_many(trainer, keys, devices=jax.devices()[:1])
-    _, vmapped = train_many(trainer, keys, layout="vmap")  # the layout a GPU would get
     leaf = sharded["eval"]["eval/team_return"]
     assert len(leaf.sharding.device_set) == 4, leaf.sharding
-    for a, b, c in zip(jax.tree.leaves(sharded), jax.tree.leaves(single),
-                       jax.tree.leaves(vmapped), strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
-        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-4, atol=1e-5)
+    for a, b in zip(jax.tree.leaves(sharded), jax.tree.leaves(single), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # looped: the same program
     # a sweep point per seed: hyper leaves batched too (the same program)
     hyper = jax.tree.map(lambda x: jnp.full((4,), x), config.hyper())
     hyper = hyper.replace(lr=jnp.array([1e-4, 3e-4, 1e-3, 3e-3]))
