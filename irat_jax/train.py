@@ -128,21 +128,25 @@ class Trainer:
             return obs.reshape((-1, self.obs_dim))
         return global_state
 
-    def _env_views(self, obs, env_state):
-        """``(global_state [E, state_dim], mask [E, N, A])`` of a batch of envs, through the
-        env's hooks (so an env that defines its own global state is never bypassed)."""
-        gs = jax.vmap(self.env.global_state)(obs, env_state)
-        mask = None
-        if self.masked:
-            mask = jax.vmap(self.env.action_mask, in_axes=(0, None))(env_state, self.env_params)
-        return gs, mask
+    def _global_state(self, obs, env_state):
+        """``[E, state_dim]`` through the env's hook, so that an env which defines its own
+        global state is never bypassed."""
+        return jax.vmap(self.env.global_state)(obs, env_state)
 
-    def _masked(self, dist, mask):
-        """Unavailable discrete actions get no probability (sampling, log-probs, entropy and
-        KL all read the masked logits); a no-op without env masks."""
+    def _mask(self, env_state):
+        """``[E, N, A]`` available actions of a batch of envs, or None without env masks."""
         if not self.masked:
+            return None
+        return jax.vmap(self.env.action_mask, in_axes=(0, None))(env_state, self.env_params)
+
+    @staticmethod
+    def _masked(dist, mask):
+        """Unavailable discrete actions get no probability (sampling, log-probs, entropy and
+        KL all read the masked logits). ``dist`` has a leading actor (or time) axis, then the
+        mask's rows with each env's agents adjacent; None leaves ``dist`` as it is."""
+        if mask is None:
             return dist
-        return nets.mask_logits(dist, mask)
+        return nets.mask_logits(dist, mask.reshape(dist.a.shape[1:]))
 
     def _critic_start(self, start, local: bool):
         """Episode-start flags ``[..., E]`` -> ``[..., rows]``."""
@@ -247,12 +251,12 @@ class Trainer:
             k_act, k_env = jax.random.split(key)
             p = rs.params
             start_rows = jnp.repeat(rs.start, N)
-            global_state, mask = self._env_views(rs.obs, rs.env_state)
+            global_state, mask = self._global_state(rs.obs, rs.env_state), self._mask(rs.env_state)
             actor_h, dist = self._apply_actors(
                 p.actors, rs.actor_h, rs.obs.reshape(1, E * N, -1), start_rows[None]
             )
             dist = jax.tree.map(lambda x: x[:, 0], dist)  # [K, E*N, A]
-            dist = self._masked(dist, mask.reshape(1, E * N, -1) if self.masked else None)
+            dist = self._masked(dist, mask)
             behaviour = jax.tree.map(lambda x: x[0], dist)
             action = nets.sample(behaviour, k_act, self.discrete)
             logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
@@ -330,7 +334,7 @@ class Trainer:
         """Per critic: normalised values and targets, standardised advantages ``[T, E, N]``;
         value normalisers updated, PopArt heads rescaled."""
         c = self.config
-        last_state, _ = self._env_views(rs.obs, rs.env_state)
+        last_state = self._global_state(rs.obs, rs.env_state)
         _, last_values, last_raw = self._values(
             rs.params, rs.critic_h, rs.obs, last_state, rs.start, rs.value_norms
         )
@@ -435,8 +439,7 @@ class Trainer:
             actor_params, jnp.zeros_like(h_reset[:, 0]), mb["obs"].reshape(L, S * N, -1),
             jnp.repeat(mb["reset"], N, axis=1), h_reset,
         )
-        if self.masked:
-            dist = self._masked(dist, mb["mask"].reshape(1, L, S * N, -1))
+        dist = self._masked(dist, mb["mask"])
         return jax.tree.map(lambda x: x.reshape((self.K, L, S, N) + x.shape[3:]), dist)
 
     def _critic_values(self, critic_params, mb):
@@ -639,9 +642,7 @@ class Trainer:
                 h, dist = self.actor.apply(
                     actor_params, h, obs.reshape(1, E * N, -1), jnp.repeat(start, N)[None]
                 )
-                if self.masked:
-                    mask = self._env_views(obs, st)[1]
-                    dist = self._masked(dist, mask.reshape(1, E * N, -1))
+                dist = self._masked(dist, self._mask(st))
                 a = nets.mode(jax.tree.map(lambda x: x[0], dist), self.discrete)
                 obs, st, rew, done, _ = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
                     jax.random.split(key, E), st, a.reshape((E, N) + a.shape[1:]),

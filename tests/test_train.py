@@ -192,7 +192,7 @@ def test_popart_update_preserves_unnormalised_values(irat):
     # the first update moves the fresh statistics (mean 0, std 0.1) to the first returns'
     rs, traj, _ = jax.jit(trainer._rollout)(rs)
     values = jax.jit(trainer._values)
-    gs = trainer._env_views(rs.obs, rs.env_state)[0]  # the critics' input, env.global_state
+    gs = trainer._global_state(rs.obs, rs.env_state)  # the critics' input, env.global_state
     _, _, raw_before = values(rs.params, rs.critic_h, rs.obs, gs, rs.start, rs.value_norms)
     rs2, _, _ = jax.jit(trainer._targets)(rs, traj, trainer.config.hyper())
     moved = [abs(float(a.moments()[0] - b.moments()[0]))
@@ -364,7 +364,7 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     reward = {"ir": r_i, "tr": np.broadcast_to(r_t, r_i.shape), "rs": r_i + 0.5 * r_t}[method]
     mean, std = (float(x) for x in norm.moments())
     raw = np.asarray(traj.values[0]) * std + mean  # [T, E], one value per env
-    gs = trainer._env_views(rs.obs, rs.env_state)[0]
+    gs = trainer._global_state(rs.obs, rs.env_state)
     _, _, last = jax.jit(trainer._values)(rs.params, rs.critic_h, rs.obs, gs, rs.start,
                                           rs.value_norms)
     v_next = np.concatenate([raw[1:], np.asarray(last[0])[None]], 0)
