@@ -10,6 +10,7 @@ See :mod:`envs.core` for the API. This package knows nothing of the learner.
 from __future__ import annotations
 
 from envs.core import ACTION_TYPES, AutoReset, Done, MultiAgentEnv, Rewards, replace_params
+from envs.football import Football
 from envs.mpe import Attack, PredatorPrey, PredatorPreyPositive, Spread
 from envs.multiwalker import Multiwalker
 from envs.smax import SMAX3sVs5z, SMAX10mVs11m
@@ -22,6 +23,7 @@ REGISTRY: dict[str, type[MultiAgentEnv]] = {
     "multiwalker": Multiwalker,
     "smax_3s_vs_5z": SMAX3sVs5z,
     "smax_10m_vs_11m": SMAX10mVs11m,
+    "football": Football,
 }
 
 

@@ -185,6 +185,8 @@ class MultiAgentEnv:
     supported_actions = ACTION_TYPES  # the first is the scenario's default
     has_action_mask = False  # True: ``action_mask(state)`` says which discrete actions exist
     global_state_from_obs = True  # False: ``global_state`` reads the env state too
+    obs_groups = None  # ((name, start, stop), ...): named feature groups of an observation
+    eval_counts = ()  # ``info`` keys the trainer's evaluation sums over its episodes
 
     def __post_init__(self):
         if self.action_type not in ACTION_TYPES:

@@ -98,10 +98,31 @@ def build_config(scenario, method, action, steps, eval_every=None, variant="pape
         if eval_every <= 0:
             raise UsageError(f"--eval-every must be positive, got {eval_every}")
         overrides["eval_every"] = eval_every
+    elif steps is not None and "eval_every" not in overrides:
+        overrides.update(_fit_eval_interval(scenario, method, action, variant, overrides))
     try:
         return preset(scenario, action, method, variant=variant, **overrides)
     except ValueError as e:
         raise UsageError(str(e)) from None
+
+
+def _fit_eval_interval(scenario, method, action, variant, overrides) -> dict:
+    """``{"eval_every": n}`` when ``--steps`` is shorter than one of the preset's evaluation
+    intervals (football's is 488 updates): five evaluations over the run instead, said on
+    stderr. Empty otherwise, or when the config is invalid anyway (its own error follows)."""
+    try:
+        base = preset(scenario, action, method, variant=variant,
+                      **{k: v for k, v in overrides.items() if k != "total_steps"})
+    except ValueError:
+        return {}
+    updates = overrides["total_steps"] // base.steps_per_update
+    if updates >= base.eval_every or updates < 1:
+        return {}
+    every = max(1, updates // 5)
+    print(f"note: --steps {overrides['total_steps']:,} is shorter than the preset's evaluation "
+          f"interval ({base.eval_every} updates); evaluating every {every} updates",
+          file=sys.stderr)
+    return {"eval_every": every}
 
 
 def check_seeds(seeds: int, checkpoint_every: int = 0):

@@ -152,6 +152,7 @@ HYPER_FIELDS = tuple(f.name for f in fields(Hyper) if f.name not in SWITCHES)
 # --------------------------------------------------------------------------------------
 
 ACTIVATIONS = ("tanh", "relu")
+NETWORKS = ("gru", "groups")
 LOG_STD = ("state", "learned")
 VALUE_NORMS = ("popart", "running", "none")
 KL_REDUCTIONS = ("sum", "mean")
@@ -179,6 +180,7 @@ class TrainConfig:
     n_minibatches: int = 1
     chunk_len: int = 10  # recurrent chunk length; 0 = whole rollout (full BPTT)
     hidden: int = 64
+    network: str = "gru"  # "groups": table B.5's per-group feed-forward net (football)
     activation: str = "tanh"  # the reference ran Tanh (the paper's table says ReLU)
     log_std: str = "state"  # "state": tanh(Linear(h)) as the reference; "learned": a vector
     value_norm: str = "popart"
@@ -301,6 +303,10 @@ class TrainConfig:
         choice("action", envs.REGISTRY[self.scenario].supported_actions)
         get_method(self.method)
         choice("activation", ACTIVATIONS)
+        choice("network", NETWORKS)
+        if self.network == "groups" and envs.REGISTRY[self.scenario].obs_groups is None:
+            raise ValueError(f"network='groups' needs an env with observation groups; "
+                             f"{self.scenario!r} has none (valid: network='gru')")
         choice("log_std", LOG_STD)
         choice("value_norm", VALUE_NORMS)
         choice("kl_reduction", KL_REDUCTIONS)
@@ -403,6 +409,22 @@ PRESETS[("smax_10m_vs_11m", "discrete")] = dict(
     xi_start=0.5, xi_end=0.2, zeta_start=0.2, zeta_end=0.2, alpha_start=0.0,
     alpha_end=0.1, beta_start=30.0, beta_end=2.0, schedule_reference_updates=1250,
     **{f"{k}_updates": 1250 for k in ("xi", "zeta", "alpha", "beta", "ent")})
+# Football (section 5.6, appendix B.2, table B.5): updates of 1,024 steps (8 envs x 128), 8
+# epochs over minibatches of 256 steps (4 of them), lambda 0.97, gamma 0.993, lr 1.9896e-4,
+# entropy 0.001, gradient clip 40, the per-group feed-forward network with ReLU; the reward
+# scale 5 is the env's ``reward_scale``. IRAT: xi 0.5 -> 0.2, alpha 0 -> 0.005, beta
+# 0.005 -> 0, each over 10M steps (9,766 updates). 50M steps; evaluation every ~500k steps
+# (488 updates) over 50 games of 3,000 steps. Transfer switches after 20M of the 50M steps.
+# Not expressible: the value loss coefficient 0.25 (each critic has its own Adam state here,
+# so a constant factor on its loss is divided out, up to Adam's epsilon and the clip norm).
+PRESETS[("football", "discrete")] = dict(
+    total_steps=50_000_000, n_envs=8, rollout_len=128, chunk_len=16, n_minibatches=4,
+    epochs=8, network="groups", activation="relu", gamma=0.993, gae_lambda=0.97,
+    lr=1.9896e-4, clip_eps=0.2, max_grad_norm=40.0, ent_start=0.001, ent_end=0.001,
+    xi_start=0.5, xi_end=0.2, alpha_start=0.0, alpha_end=0.005, beta_start=0.005,
+    beta_end=0.0, zeta_start=0.2, zeta_end=0.2, eval_every=488, eval_envs=50,
+    eval_steps=3000, transfer_switch=0.4, schedule_reference_updates=48_828,
+    **{f"{k}_updates": 9_766 for k in ("xi", "alpha", "beta", "zeta", "ent")})
 # No discrete positive-reward script exists; it uses the discrete Predator-Prey values.
 PRESETS[("predator_prey_positive", "discrete")] = PRESETS[("predator_prey", "discrete")]
 

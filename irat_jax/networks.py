@@ -183,19 +183,61 @@ class Trunk(nn.Module):
         return h, nn.LayerNorm()(y)
 
 
+# Table B.5 (football): units of the private first-layer FC of each observation group.
+GROUP_UNITS = (16, 16, 16, 16, 16, 32, 32, 32, 32, 32, 16, 32, 64, 32)
+
+
+class GroupedTrunk(nn.Module):
+    """Table B.5's feed-forward network: one private FC layer per observation group
+    (``groups`` = the env's ``((name, start, stop), ...)``, ``units`` each), concatenated,
+    then FC 128 and FC 96, all ReLU by default. ``x``'s last axis may hold several agents'
+    observations side by side (a centralised critic's input): each is encoded by the same
+    group layers and the codes are concatenated, as the paper's critic reads "the
+    concatenation of the first layers of all agents". No recurrence: the state passes
+    through unchanged."""
+
+    groups: tuple
+    units: tuple = GROUP_UNITS
+    layers: tuple = (128, 96)
+    activation: str = "relu"
+
+    @nn.compact
+    def __call__(self, h0, x, start, h_reset=None):
+        if len(self.units) != len(self.groups):
+            raise ValueError(f"{len(self.units)} group widths for {len(self.groups)} groups")
+        act, gain = ACT[self.activation]
+        dense = lambda n, name=None: nn.Dense(n, kernel_init=ortho(gain),
+                                              bias_init=nn.initializers.zeros, name=name)
+        obs_dim = self.groups[-1][2]
+        xs = x.reshape(x.shape[:-1] + (x.shape[-1] // obs_dim, obs_dim))
+        codes = [dense(n, f"group_{name}")(xs[..., a:b])
+                 for (name, a, b), n in zip(self.groups, self.units, strict=True)]
+        y = act(jnp.concatenate(codes, axis=-1)).reshape(x.shape[:-1] + (-1,))
+        for n in self.layers:
+            y = act(dense(n)(y))
+        return h0, y
+
+
+def trunk(hidden, activation, groups):
+    """The GRU trunk, or the grouped feed-forward one when ``groups`` is given."""
+    return Trunk(hidden, activation) if groups is None else GroupedTrunk(groups,
+                                                                       activation=activation)
+
+
 class Actor(nn.Module):
     """Returns the final GRU state and the distribution parameters ``[T, B, A]``
-    (logits, or ``(mean, log_std)``)."""
+    (logits, or ``(mean, log_std)``). ``groups``: use :class:`GroupedTrunk`."""
 
     action_dim: int
     discrete: bool
     hidden: int = 64
     activation: str = "tanh"
     log_std: str = "state"
+    groups: tuple | None = None
 
     @nn.compact
     def __call__(self, h0, x, start, h_reset=None):
-        h, y = Trunk(self.hidden, self.activation)(h0, x, start, h_reset)
+        h, y = trunk(self.hidden, self.activation, self.groups)(h0, x, start, h_reset)
         head = lambda name: nn.Dense(
             self.action_dim, kernel_init=ortho(0.01), bias_init=nn.initializers.zeros, name=name
         )
@@ -216,10 +258,11 @@ class Critic(nn.Module):
 
     hidden: int = 64
     activation: str = "tanh"
+    groups: tuple | None = None
 
     @nn.compact
     def __call__(self, h0, x, start, h_reset=None):
-        h, y = Trunk(self.hidden, self.activation)(h0, x, start, h_reset)
+        h, y = trunk(self.hidden, self.activation, self.groups)(h0, x, start, h_reset)
         value = nn.Dense(1, kernel_init=ortho(1.0), bias_init=nn.initializers.zeros, name="head")(y)
         return h, value[..., 0]
 

@@ -111,8 +111,11 @@ class Trainer:
             m.objective != "irat" and m.reward == "multi" and s == "individual"
             for s in self.streams
         )
-        self.actor = nets.Actor(env.action_dim, env.discrete, c.hidden, c.activation, c.log_std)
-        self.critic = nets.Critic(c.hidden, c.activation)
+        groups = env.obs_groups if c.network == "groups" else None
+        self.actor = nets.Actor(env.action_dim, env.discrete, c.hidden, c.activation, c.log_std,
+                                groups)
+        self.critic = nets.Critic(c.hidden, c.activation, groups)
+        self.eval_counts = tuple(env.eval_counts)
         self.coefficients = make_schedules(c)
         self.optimizer = optax.scale_by_adam(eps=c.adam_eps)
         self.team_actor = self.K - 1  # the policy evaluated for the team objective
@@ -644,19 +647,28 @@ class Trainer:
                 )
                 dist = self._masked(dist, self._mask(st))
                 a = nets.mode(jax.tree.map(lambda x: x[0], dist), self.discrete)
-                obs, st, rew, done, _ = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
+                obs, st, rew, done, info = jax.vmap(self.env.step, in_axes=(0, 0, 0, None))(
                     jax.random.split(key, E), st, a.reshape((E, N) + a.shape[1:]),
                     self.env_params,
                 )
-                return (obs, st, h, done.episode_over), (rew.team, rew.individual.mean(-1))
+                counts = tuple(info[k] for k in self.eval_counts)
+                return (obs, st, h, done.episode_over), (rew.team, rew.individual.mean(-1),
+                                                         counts)
 
             init = (obs0, st0, jnp.zeros((E * N, c.hidden)), jnp.ones((E,), bool))
-            _, (team, ind) = jax.lax.scan(step, init, jax.random.split(k_steps, c.eval_steps))
-            return jnp.mean(jnp.sum(team, axis=0)), jnp.mean(ind)
+            _, (team, ind, counts) = jax.lax.scan(step, init,
+                                                  jax.random.split(k_steps, c.eval_steps))
+            per_game = tuple(jnp.mean(jnp.sum(x, axis=0)) for x in counts)
+            return jnp.mean(jnp.sum(team, axis=0)), jnp.mean(ind), per_game
 
-        team, ind = jax.vmap(run)(rs.params.actors)
+        team, ind, counts = jax.vmap(run)(rs.params.actors)
         t, i = self.team_actor, 0
+        # The env's own per-episode counts (football: goals, shots, passes, tackles).
+        extra = {}
+        for k, x in zip(self.eval_counts, counts, strict=True):
+            extra[f"eval/{k}"], extra[f"eval/{k}_individual_policy"] = x[t], x[i]
         return {
+            **extra,
             "eval/team_return": team[t],  # the team policy (the only policy if one actor)
             "eval/team_return_individual_policy": team[i],
             "eval/individual_reward": ind[t],

@@ -1,0 +1,351 @@
+"""The half-court football env: table B.3's reward terms on hand-placed states, the start
+areas, the end conditions, the masks, determinism and vmap."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.football import observation
+from envs.football.env import (
+    CORNER,
+    FREE_KICK,
+    HIGH_PASS,
+    IDLE,
+    SHORT_PASS,
+    SHOT,
+    SLIDING,
+    SPRINT,
+    THROW_IN,
+    offside_flags,
+)
+
+ENV, PARAMS = envs.make("football")
+STEP = jax.jit(ENV.step)
+RIGHT, LEFT = 5, 1  # GRF's direction actions 5 (+x) and 1 (-x)
+
+
+def place(left=None, right=None, owner=1, ball=None, vel=None, ball_vel=None, **fields):
+    """A state with the given positions: ``left`` = players 1-4, ``right`` = players 6-9
+    (the keepers stay on their lines); the ball at the owner's feet unless given. By
+    default the right team stands deep on the top touchline (offside line at x = 0.96)."""
+    _, s = ENV.reset(jax.random.key(0), PARAMS)
+    pos = np.array(s.pos)
+    pos[1:5] = left if left is not None else [[0.5, 0.0], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]]
+    pos[6:10] = right if right is not None else [[0.9, -0.41], [0.92, -0.41], [0.94, -0.41],
+                                                 [0.96, -0.41]]
+    pos = jnp.asarray(pos, jnp.float32)
+    if ball is None:
+        ball = jnp.concatenate([pos[owner] + PARAMS.carry_offset * s.facing[owner], jnp.zeros(1)])
+    ball = jnp.asarray(ball, jnp.float32)
+    s = s.replace(pos=pos, owner=jnp.int32(owner), last_touch=jnp.int32(max(owner, 0)),
+                  last_team=jnp.int32(0 if owner < 5 else 1), ball=ball,
+                  vel=jnp.zeros((10, 2)) if vel is None else jnp.asarray(vel, jnp.float32),
+                  ball_vel=jnp.zeros(3) if ball_vel is None else jnp.asarray(ball_vel,
+                                                                              jnp.float32))
+    s = s.replace(offside=offside_flags(s.pos, s.ball), **fields)
+    return s
+
+
+def play(s, actions, n=1, params=PARAMS, key=0):
+    """Step ``n`` times with fixed actions; per-step infos, rewards and dones stacked."""
+    infos, rews, dones = [], [], []
+    for t in range(n):
+        _, s, r, d, info = STEP(jax.random.key(key * 1000 + t), s, jnp.asarray(actions), params)
+        infos.append(info)
+        rews.append(r)
+        dones.append(d)
+    stack = lambda xs: jax.tree.map(lambda *x: np.stack(x), *xs)
+    return s, stack(infos), stack(rews), stack(dones)
+
+
+def term(info, name):
+    return info[f"reward/{name}"]
+
+
+# -- table B.3 ---------------------------------------------------------------------------
+
+
+def test_good_and_far_shots():
+    s = place(left=[[0.8, 0.1], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
+    _, info, rew, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
+    np.testing.assert_allclose(term(info, "shooting/good_shot")[0], [0.16, 0, 0, 0])
+    assert info["shots"][0] == 1
+    s = place(left=[[0.2, 0.0], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
+    _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
+    np.testing.assert_allclose(term(info, "shooting/far_shot")[0], [-0.08, 0, 0, 0])
+    # A shot from the middle of the pitch (0.5, 0.3) earns neither.
+    s = place(left=[[0.5, 0.3], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
+    _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
+    assert term(info, "shooting/good_shot")[0].sum() == 0
+    assert term(info, "shooting/far_shot")[0].sum() == 0
+
+
+def test_good_shot_box_edges():
+    """x > 0.66 and |y| <= 0.25: y = 0.25 counts, y = 0.26 and x = 0.65 do not."""
+    for (x, y), fires in (((0.7, 0.25), True), ((0.7, -0.26), False), ((0.65, 0.0), False)):
+        s = place(left=[[x, y], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
+        _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
+        assert (term(info, "shooting/good_shot")[0, 0] == np.float32(0.16)) == fires, (x, y)
+
+
+def test_completed_pass_and_reward_scale():
+    # CF at (0.5, 0) faces +x; RM straight ahead at (0.62, 0); nobody else near.
+    s = place(left=[[0.5, 0.0], [0.62, 0.0], [0.3, -0.3], [0.3, 0.3]])
+    s, info, rew, _ = play(s, [SHORT_PASS, IDLE, IDLE, IDLE], n=30)
+    assert info["passes"].sum() == 1
+    got = term(info, "passing/completed_pass")
+    t = int(np.argmax(got[:, 0]))
+    assert got[t, 0] == np.float32(0.4) and got.sum() == np.float32(0.4)
+    assert int(s.owner) == 2
+    # The env's rewards are the terms' sum times reward_scale (table B.5's factor 5).
+    total = sum(v for k, v in info.items() if k.startswith("reward/"))
+    np.testing.assert_allclose(rew.individual, PARAMS.reward_scale * total, rtol=1e-6)
+
+
+def test_intercepted_pass_is_lost():
+    # A right player stands on the line of the pass.
+    right = [[0.56, 0.0], [0.35, -0.41], [0.4, -0.41], [0.45, -0.41]]
+    s = place(left=[[0.5, 0.0], [0.65, 0.0], [0.3, -0.3], [0.3, 0.3]], right=right)
+    s, info, _, _ = play(s, [SHORT_PASS, IDLE, IDLE, IDLE], n=3)
+    assert term(info, "passing/lost_pass").sum() == np.float32(-0.4)
+    assert term(info, "passing/completed_pass").sum() == 0
+    assert int(s.owner) // 5 == 1
+
+
+def test_offside_pass_is_a_foul():
+    # The right outfield players stand at x <= 0.7, so the line is 0.7: RM at 0.85 is offside.
+    right = [[0.7, -0.4], [0.6, -0.4], [0.55, 0.4], [0.5, 0.4]]
+    s = place(left=[[0.6, 0.0], [0.85, 0.02], [0.3, -0.3], [0.3, 0.3]], right=right)
+    assert bool(s.offside[2]) and not bool(s.offside[1])
+    s, info, _, _ = play(s, [HIGH_PASS, IDLE, IDLE, IDLE], n=40)
+    off = term(info, "passing/offside_pass")
+    assert off.sum() == np.float32(-0.2) and off[:, 0].sum() == np.float32(-0.2)
+    assert term(info, "passing/completed_pass").sum() == 0
+    t = int(np.argmin(off[:, 0]))
+    assert int(np.asarray(info["possession_changes"])[t]) == 1
+    assert int(s.owner) // 5 == 1
+
+
+def test_offside_entered_then_stayed():
+    # RM runs right from just behind the line (second-last defender at 0.7; ball at 0.5).
+    right = [[0.7, -0.4], [0.6, -0.4], [0.55, 0.4], [0.5, 0.4]]
+    vel = np.zeros((10, 2))
+    vel[2, 0] = PARAMS.run_speed
+    s = place(left=[[0.5, 0.0], [0.695, 0.1], [0.3, -0.3], [0.3, 0.3]], right=right,
+              vel=vel, direction=jnp.array([0, RIGHT, 0, 0], jnp.int32))
+    _, info, _, _ = play(s, [IDLE, IDLE, IDLE, IDLE], n=3, params=PARAMS.replace(react_min=0.0))
+    entered, stayed = term(info, "position/offside_entered"), term(info, "position/offside_stayed")
+    np.testing.assert_allclose(entered[:, 1], [-0.04, 0, 0])
+    np.testing.assert_allclose(stayed[:, 1], [0, -0.01, -0.01])
+    assert entered[:, [0, 2, 3]].sum() == 0 == stayed[:, [0, 2, 3]].sum()
+
+
+def test_out_of_field_every_step_outside():
+    s = place(left=[[0.5, 0.0], [0.5, 0.45], [-0.05, 0.0], [0.3, 0.3]])
+    _, info, _, _ = play(s, [IDLE] * 4, n=2)
+    np.testing.assert_allclose(term(info, "position/out_of_field"),
+                               [[0, -0.02, -0.02, 0]] * 2)
+
+
+def test_carrying_into_backcourt_ends_the_episode():
+    vel = np.zeros((10, 2))
+    vel[1, 0] = -PARAMS.run_speed
+    s = place(left=[[0.004, 0.0], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]], vel=vel,
+              direction=jnp.array([LEFT, 0, 0, 0], jnp.int32))
+    s = s.replace(facing=s.facing.at[1].set(jnp.array([-1.0, 0.0])),
+                  ball=s.ball.at[0].set(0.004 - PARAMS.carry_offset))
+    _, info, rew, done = play(s, [LEFT, IDLE, IDLE, IDLE])
+    assert bool(done.terminated[0]) and not bool(done.truncated[0])
+    np.testing.assert_allclose(term(info, "possession/into_backcourt")[0], [-0.3, 0, 0, 0])
+    assert rew.team[0] == 0
+
+
+def test_tackles_lose_and_regain_the_ball():
+    sure = PARAMS.replace(tackle_min=1.0, tackle_max=1.0, tackle_left=1.0, react_min=0.0)
+    # A right player on the CF's ball takes it: -0.03 for the CF.
+    right = [[0.51, 0.0], [0.35, -0.41], [0.4, -0.41], [0.45, -0.41]]
+    s = place(right=right)
+    s, info, _, _ = play(s, [IDLE] * 4, params=sure)
+    np.testing.assert_allclose(term(info, "possession/lost_possession")[0], [-0.03, 0, 0, 0])
+    assert int(s.owner) == 6 and info["tackles"][0] == 0
+    # The CF takes it back at once: +0.03 and one tackle.
+    s, info, _, _ = play(s, [IDLE] * 4, params=sure)
+    np.testing.assert_allclose(term(info, "possession/regained_possession")[0], [0.03, 0, 0, 0])
+    assert int(s.owner) == 1 and info["tackles"][0] == 1
+
+
+def test_sliding_tackle_and_stun():
+    right = [[0.52, 0.0], [0.35, -0.41], [0.4, -0.41], [0.45, -0.41]]
+    s = place(right=right, owner=6, left=[[0.5, 0.0], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
+    assert bool(ENV.action_mask(s)[0, SLIDING])
+    won = PARAMS.replace(slide_success=1.0, tackle_min=0.0, tackle_max=0.0, tackle_left=0.0)
+    s2, info, _, _ = play(s, [SLIDING, IDLE, IDLE, IDLE], params=won)
+    assert int(s2.owner) == 1 and info["tackles"][0] == 1
+    missed = won.replace(slide_success=0.0)
+    s3, info, _, _ = play(s, [SLIDING, IDLE, IDLE, IDLE], params=missed)
+    assert int(s3.owner) == 6 and int(s3.stun[1]) == PARAMS.slide_stun
+    assert not bool(ENV.action_mask(s3)[0, SLIDING])
+
+
+# -- restarts and ends -------------------------------------------------------------------
+
+
+def test_goal_terminates_with_team_reward():
+    s = place(owner=-1, ball=[0.97, 0.0, 0.0], ball_vel=[0.05, 0.0, 0.0],
+              stun=jnp.zeros(10, jnp.int32).at[5].set(10), last_touch=jnp.int32(1))
+    s = s.replace(pos=s.pos.at[5].set(jnp.array([1.0, 0.3])))  # the keeper is off his line
+    _, info, rew, done = play(s, [IDLE] * 4)
+    assert bool(done.terminated[0]) and info["goals"][0] == 1
+    assert rew.team[0] == PARAMS.reward_scale
+
+
+def test_ball_out_over_the_touchline_is_a_throw_in_for_the_other_team():
+    s = place(owner=-1, ball=[0.5, 0.41, 0.0], ball_vel=[0.0, 0.03, 0.0], last_touch=jnp.int32(1))
+    s, info, _, done = play(s, [IDLE] * 4)
+    assert int(s.game_mode) == THROW_IN and int(s.owner) >= 6 and not bool(done.terminated[0])
+    # ... and over the goal line off a right player: a corner for the left team.
+    s = place(owner=-1, ball=[0.99, 0.3, 0.0], ball_vel=[0.03, 0.0, 0.0], last_touch=jnp.int32(7))
+    s, _, _, _ = play(s, [IDLE] * 4)
+    assert int(s.game_mode) == CORNER and 1 <= int(s.owner) <= 4
+
+
+def test_time_limit_truncates():
+    s = place(step=jnp.int32(PARAMS.max_steps - 1))
+    _, _, _, done = play(s, [IDLE] * 4)
+    assert bool(done.truncated[0]) and not bool(done.terminated[0])
+
+
+def test_game_mode_free_kick_after_offside():
+    right = [[0.7, -0.4], [0.6, -0.4], [0.55, 0.4], [0.5, 0.4]]
+    s = place(left=[[0.6, 0.0], [0.85, 0.02], [0.3, -0.3], [0.3, 0.3]], right=right)
+    modes = []
+    for t in range(40):
+        _, s, _, _, _ = STEP(jax.random.key(t), s, jnp.array([HIGH_PASS if t == 0 else IDLE,
+                                                              IDLE, IDLE, IDLE]), PARAMS)
+        modes.append(int(s.game_mode))
+    assert FREE_KICK in modes
+
+
+# -- start distribution --------------------------------------------------------------------
+
+
+def test_start_areas_and_ball_owner():
+    keys = jax.random.split(jax.random.key(3), 4000)
+    _, s = jax.vmap(ENV.reset, in_axes=(0, None))(keys, PARAMS)
+    left, right = np.asarray(s.pos[:, 1:5]), np.asarray(s.pos[:, 6:10])
+    for pos, (x0, x1), h in ((left, (0.51, 0.65), 0.42), (right, (0.66, 0.8), 0.24)):
+        x, y = pos[..., 0], pos[..., 1]
+        assert x.min() >= x0 and x.max() <= x1 and np.abs(y).max() <= h
+        assert x.min() < x0 + 0.01 and x.max() > x1 - 0.01 and np.abs(y).max() > h - 0.01
+        assert abs(x.mean() - (x0 + x1) / 2) < 0.005 and abs(y.mean()) < 0.01
+    owners = np.bincount(np.asarray(s.owner), minlength=10)
+    assert owners[[0, 5, 6, 7, 8, 9]].sum() == 0
+    assert np.all(np.abs(owners[1:5] / 4000 - 0.25) < 0.03), owners
+    # The ball is at the owner's feet, on the ground, with possession.
+    gap = np.linalg.norm(np.asarray(s.ball[:, :2]) - np.asarray(s.pos)[np.arange(4000),
+                                                                       np.asarray(s.owner)], axis=1)
+    assert np.allclose(gap, PARAMS.carry_offset, atol=1e-6)
+    assert np.all(np.asarray(s.ball[:, 2]) == 0)
+
+
+# -- masks --------------------------------------------------------------------------------
+
+
+def test_masks_follow_possession_and_sticky_state():
+    s = place()  # the CF has the ball
+    m = np.asarray(ENV.action_mask(s))
+    assert m[0, [SHOT, SHORT_PASS, HIGH_PASS, 9, 17]].all() and not m[0, SLIDING]
+    assert not m[1:, [SHOT, SHORT_PASS, HIGH_PASS, 9, 17]].any()
+    assert not m[:, SLIDING].any()  # the left team has the ball
+    assert m[:, :9].all() and m[:, SPRINT].all() and not m[:, 15].any() and not m[:, 14].any()
+    s = place(owner=6)
+    m = np.asarray(ENV.action_mask(s))
+    assert m[:, SLIDING].all() and not m[:, [SHOT, SHORT_PASS]].any()
+    s, _, _, _ = play(place(), [SPRINT, RIGHT, IDLE, IDLE])
+    m = np.asarray(ENV.action_mask(s))
+    assert m[0, 15] and not m[0, SPRINT] and m[1, 14] and not m[0, 14]
+
+
+def test_an_illegal_action_is_idle():
+    s = place()
+    a, _, _, _ = play(s, [IDLE, SHOT, IDLE, SLIDING])  # RM has no ball; LB cannot slide
+    b, _, _, _ = play(s, [IDLE, IDLE, IDLE, IDLE])
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_random_play_keeps_invariants():
+    """Random legal actions for a game: one owner at most, the ball at his feet, the
+    observation finite, every count non-negative."""
+    env = envs.AutoReset(ENV)
+
+    def body(s, k):
+        k1, k2 = jax.random.split(k)
+        a = jax.random.categorical(k1, jnp.where(ENV.action_mask(s), 0.0, -1e9))
+        obs, s2, r, d, info = env.step(k2, s, a, PARAMS)
+        return s2, (obs, s2.owner, s2.ball, s2.pos, info, d.episode_over)
+
+    _, s = ENV.reset(jax.random.key(1), PARAMS)
+    _, (obs, owner, ball, pos, info, over) = jax.jit(lambda s: jax.lax.scan(
+        body, s, jax.random.split(jax.random.key(2), 3000)))(s)
+    assert np.isfinite(obs).all() and obs.shape == (3000, 4, observation.OBS_DIM)
+    owned = np.asarray(owner) >= 0
+    at_feet = np.linalg.norm(np.asarray(ball)[owned, :2] - np.asarray(pos)[owned,
+                             np.asarray(owner)[owned]], axis=1)
+    assert np.all(at_feet <= PARAMS.carry_offset + 1e-5)
+    for k in ("goals", "shots", "passes", "tackles"):
+        assert np.asarray(info[k]).min() >= 0
+    assert np.asarray(over).sum() > 0  # episodes do end
+
+
+# -- observation ----------------------------------------------------------------------------
+
+
+def test_observation_groups_partition_the_vector():
+    slices = ENV.obs_groups
+    assert len(slices) == 14 and slices[0][1] == 0 and slices[-1][2] == ENV.obs_dim
+    assert all(a[2] == b[1] for a, b in zip(slices, slices[1:], strict=False))
+    obs, s = ENV.reset(jax.random.key(5), PARAMS)
+    g = {name: obs[:, a:b] for name, a, b in slices}
+    np.testing.assert_allclose(g["ball"][:, :3], np.broadcast_to(s.ball, (4, 3)))
+    np.testing.assert_array_equal(g["action_mask"], ENV.action_mask(s).astype(np.float32))
+    # Player-ball: the relative position of the ball and its distance, per agent.
+    rel = np.asarray(s.ball[:2] - s.pos[1:5])
+    np.testing.assert_allclose(g["player_ball"][:, :2], rel, atol=1e-6)
+    np.testing.assert_allclose(g["player_ball"][:, 2], np.linalg.norm(rel, axis=1), atol=1e-5)
+    # The one-hot owner.
+    assert g["ball_possession"][0, 3 + 1 + int(s.owner)] == 1
+
+
+# -- determinism and vmap -------------------------------------------------------------------
+
+
+def _rollout(key, n=50):
+    obs, s = ENV.reset(key, PARAMS)
+
+    def body(s, k):
+        k1, k2 = jax.random.split(k)
+        a = jax.random.categorical(k1, jnp.where(ENV.action_mask(s), 0.0, -1e9))
+        obs, s, r, d, _ = envs.AutoReset(ENV).step(k2, s, a, PARAMS)
+        return s, (obs, r.individual, r.team)
+
+    return jax.lax.scan(body, s, jax.random.split(key, n))[1]
+
+
+def test_determinism_and_vmap_equivalence():
+    keys = jax.random.split(jax.random.key(11), 3)
+    batched = jax.jit(jax.vmap(_rollout))(keys)
+    again = jax.jit(jax.vmap(_rollout))(keys)
+    one = [jax.jit(_rollout)(k) for k in keys]
+    for i in range(3):
+        for b, a, o in zip(batched, again, one[i], strict=True):
+            np.testing.assert_array_equal(b[i], a[i])
+            np.testing.assert_allclose(b[i], o, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("bad", ["continuous"])
+def test_football_is_discrete_only(bad):
+    with pytest.raises(ValueError, match="valid choices: discrete"):
+        envs.make("football", action=bad)
