@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from envs.football.physics import norm, unit
 
@@ -45,16 +46,32 @@ def group_slices() -> tuple[tuple[str, int, int], ...]:
     return tuple(out)
 
 
-def _relative(me, others, my_dir, their_dir=None):
-    """Per other player: relative position (2), distance, reciprocal, [cos of directions],
-    cos of my direction with the relative position."""
-    rel = others - me
-    d = norm(rel)
-    cols = [rel, d[:, None], 1.0 / (d[:, None] + RECIPROCAL_EPS)]
-    if their_dir is not None:
-        cols.append(jnp.sum(unit(my_dir)[None] * unit(their_dir), -1, keepdims=True))
-    cols.append(jnp.sum(unit(my_dir)[None] * unit(rel), -1, keepdims=True))
-    return jnp.concatenate(cols, axis=-1)
+# Each controlled player's (players 1-4) teammates, the other four left players, in order.
+_MATES = np.array([[j for j in range(5) if j != i] for i in range(1, 5)])
+_SPECIAL_COLS = np.array([0, 1, 2, 3, 5])  # rel pos, dist, recip, cos(my dir, rel pos)
+
+
+def _relative(me, my_dir, others, their_dir):
+    """``[4, K, 6]`` per agent and other player: relative position (2), distance,
+    reciprocal, cosine of the two directions, cosine of my direction with the relative
+    position. ``me, my_dir [4, 2]``, ``others, their_dir [4, K, 2]``."""
+    rel = others - me[:, None]
+    d = norm(rel)[..., None]
+    mine = unit(my_dir)[:, None]
+    return jnp.concatenate([
+        rel, d, 1.0 / (d + RECIPROCAL_EPS),
+        jnp.sum(mine * unit(their_dir), -1, keepdims=True),
+        jnp.sum(mine * unit(rel), -1, keepdims=True)], axis=-1)
+
+
+def _two_nearest(rel):
+    """``[4, 2, F]``: the rows of ``rel [4, K, F]`` with the two smallest distances
+    (column 2), nearest first (two argmins: no sort)."""
+    d = rel[..., 2]
+    first = jnp.argmin(d, axis=-1)
+    second = jnp.argmin(jnp.where(jnp.arange(d.shape[-1]) == first[:, None], jnp.inf, d), -1)
+    idx = jnp.stack([first, second], axis=-1)
+    return jnp.take_along_axis(rel, idx[..., None], axis=1)
 
 
 def _team(s, ids):
@@ -66,46 +83,36 @@ def _team(s, ids):
 def observe(s, mask) -> jax.Array:
     """``[4, OBS_DIM]``: each controlled player's (players 1-4) observation.
     ``mask [4, 19]`` is the action mask of this state."""
-    left, right = jnp.arange(0, 5), jnp.arange(5, 10)
+    n = 4
+    tile = lambda x: jnp.broadcast_to(x, (n,) + x.shape)
     owner_team = jnp.where(s.owner < 0, 0, 1 + s.owner // 5)
-    shared = [
-        jnp.concatenate([s.ball, s.ball_vel, jnp.zeros(3)]),
-        jnp.concatenate([jax.nn.one_hot(owner_team, 3), jax.nn.one_hot(s.owner + 1, 11)]),
-    ]
-    left_info, right_info = _team(s, left), _team(s, right)
-    formation = jnp.concatenate([s.pos[left].mean(0), s.pos[left].var(0),
-                                 s.pos[right].mean(0), s.pos[right].var(0)])
+    ball = jnp.concatenate([s.ball, s.ball_vel, jnp.zeros(3)])
+    possession = jnp.concatenate([jax.nn.one_hot(owner_team, 3),
+                                  jax.nn.one_hot(s.owner + 1, 11)])
+    left_info, right_info = _team(s, np.arange(5)), _team(s, np.arange(5, 10))
+    formation = jnp.concatenate([s.pos[:5].mean(0), s.pos[:5].var(0),
+                                 s.pos[5:].mean(0), s.pos[5:].var(0)])
     mode = jax.nn.one_hot(s.game_mode, N_GAME_MODES)
-    carrier = s.pos[jnp.clip(s.owner, 0, 9)]
 
-    def one(i, agent_mask, history):
-        me, my_dir = s.pos[i], s.vel[i]
-        player = jnp.concatenate([jax.nn.one_hot(i, 5), me, my_dir, s.tired[i, None],
-                                  jnp.zeros(1)])
-        rel_ball = s.ball[:2] - me
-        d_ball = norm(rel_ball)
-        player_ball = jnp.concatenate([rel_ball, d_ball[None],
-                                       1.0 / (d_ball[None] + RECIPROCAL_EPS)])
-        rel_car = jnp.where(s.owner >= 0, carrier - me, 0.0)
-        d_car = jnp.where(s.owner >= 0, norm(carrier - me), 0.0)
-        player_carrier = jnp.concatenate(
-            [rel_car, d_car[None],
-             jnp.where(s.owner >= 0, 1.0 / (d_car + RECIPROCAL_EPS), 0.0)[None]])
-        mates = jnp.array([j for j in range(5)])  # the left team, self masked below
-        mates_rel = _relative(me, s.pos[left], my_dir, s.vel[left])  # [5, 6]
-        keep = jnp.argsort(jnp.where(mates == i, 99, mates))[:4]  # the other four, in order
-        mates_rel = mates_rel[keep]
-        opp_rel = _relative(me, s.pos[right], my_dir, s.vel[right])  # [5, 6]
-        # Special players: two nearest teammates, two nearest opponents, the right keeper.
-        near_m = jnp.argsort(mates_rel[:, 2])[:2]
-        near_o = jnp.argsort(opp_rel[1:, 2])[:2] + 1
-        special = jnp.concatenate([
-            mates_rel[near_m][:, [0, 1, 2, 3, 5]], opp_rel[near_o][:, [0, 1, 2, 3, 5]],
-            opp_rel[0:1][:, [0, 1, 2, 3, 5]]]).reshape(-1)
-        return jnp.concatenate([
-            *shared, player, player_ball, player_carrier, mates_rel.reshape(-1),
-            opp_rel.reshape(-1), left_info, right_info, special, mode,
-            agent_mask.astype(jnp.float32),
-            jax.nn.one_hot(history, N_ACTIONS).reshape(-1), formation])
-
-    return jax.vmap(one)(jnp.arange(1, 5), mask, s.history)
+    me, my_dir = s.pos[1:5], s.vel[1:5]
+    player = jnp.concatenate([np.eye(5, dtype=np.float32)[1:5], me, my_dir,
+                              s.tired[1:5, None], jnp.zeros((n, 1))], axis=-1)
+    rel_ball = s.ball[:2] - me
+    d_ball = norm(rel_ball)[:, None]
+    player_ball = jnp.concatenate([rel_ball, d_ball, 1.0 / (d_ball + RECIPROCAL_EPS)], -1)
+    owned = s.owner >= 0
+    rel_car = jnp.where(owned, s.pos[jnp.clip(s.owner, 0, 9)] - me, 0.0)
+    d_car = norm(rel_car)[:, None]
+    player_carrier = jnp.where(owned, jnp.concatenate(
+        [rel_car, d_car, 1.0 / (d_car + RECIPROCAL_EPS)], -1), 0.0)
+    mates = _relative(me, my_dir, s.pos[_MATES], s.vel[_MATES])  # [4, 4, 6]
+    opponents = _relative(me, my_dir, tile(s.pos[5:]), tile(s.vel[5:]))  # [4, 5, 6]
+    # Special players: two nearest teammates, two nearest opponents, the right keeper.
+    special = jnp.concatenate([_two_nearest(mates), _two_nearest(opponents[:, 1:]),
+                               opponents[:, :1]], axis=1)[..., _SPECIAL_COLS]
+    history = jax.nn.one_hot(s.history, N_ACTIONS).reshape(n, -1)
+    return jnp.concatenate([
+        tile(ball), tile(possession), player, player_ball, player_carrier,
+        mates.reshape(n, -1), opponents.reshape(n, -1), tile(left_info), tile(right_info),
+        special.reshape(n, -1), tile(mode), mask.astype(jnp.float32), history,
+        tile(formation)], axis=-1)
