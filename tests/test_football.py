@@ -20,6 +20,7 @@ from envs.football.env import (
     THROW_IN,
     offside_flags,
 )
+from envs.football.physics import GRF_SCALE, to_grf
 
 ENV, PARAMS = envs.make("football")
 STEP = jax.jit(ENV.step)
@@ -27,25 +28,30 @@ RIGHT, LEFT = 5, 1  # GRF's direction actions 5 (+x) and 1 (-x)
 
 
 def place(left=None, right=None, owner=1, ball=None, vel=None, ball_vel=None, **fields):
-    """A state with the given positions: ``left`` = players 1-4, ``right`` = players 6-9
-    (the keepers stay on their lines); the ball at the owner's feet unless given. By
-    default the right team stands deep on the top touchline (offside line at x = 0.96)."""
+    """A state with the given positions, in GRF units: ``left`` = players 1-4, ``right`` =
+    players 6-9 (the keepers stay on their lines); the ball at the owner's feet unless given
+    (``ball`` x, y in GRF units, z in metres; ``vel`` and ``ball_vel`` in GRF units per
+    step). By default the right team stands deep on the top touchline (offside line at
+    x = 0.96)."""
     _, s = ENV.reset(jax.random.key(0), PARAMS)
-    pos = np.array(s.pos)
+    pos = np.array(to_grf(s.pos))
     pos[1:5] = left if left is not None else [[0.5, 0.0], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]]
     pos[6:10] = right if right is not None else [[0.9, -0.41], [0.92, -0.41], [0.94, -0.41],
                                                  [0.96, -0.41]]
-    pos = jnp.asarray(pos, jnp.float32)
+    pos = jnp.asarray(pos * GRF_SCALE, jnp.float32)
+    metres3 = lambda v: jnp.asarray(np.asarray(v, np.float32) * np.r_[GRF_SCALE, 1.0])
     if ball is None:
         ball = jnp.concatenate([pos[owner] + PARAMS.carry_offset * s.facing[owner], jnp.zeros(1)])
-    ball = jnp.asarray(ball, jnp.float32)
+    else:
+        ball = metres3(ball)
     s = s.replace(pos=pos, owner=jnp.int32(owner), last_touch=jnp.int32(max(owner, 0)),
                   last_team=jnp.int32(0 if owner < 5 else 1), ball=ball,
-                  vel=jnp.zeros((10, 2)) if vel is None else jnp.asarray(vel, jnp.float32),
-                  ball_vel=jnp.zeros(3) if ball_vel is None else jnp.asarray(ball_vel,
-                                                                              jnp.float32))
-    s = s.replace(offside=offside_flags(s.pos, s.ball), **fields)
-    return s
+                  vel=jnp.zeros((10, 2)) if vel is None else jnp.asarray(vel) * GRF_SCALE,
+                  ball_vel=jnp.zeros(3) if ball_vel is None else metres3(ball_vel))
+    return s.replace(offside=offside_flags(s.pos, s.ball), **fields)
+
+
+KICK = PARAMS.kick_delay + 1  # steps for a kick to leave the foot (the wind-up) and one more
 
 
 def play(s, actions, n=1, params=PARAMS, key=0):
@@ -69,25 +75,28 @@ def term(info, name):
 
 def test_good_and_far_shots():
     s = place(left=[[0.8, 0.1], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
-    _, info, rew, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
-    np.testing.assert_allclose(term(info, "shooting/good_shot")[0], [0.16, 0, 0, 0])
-    assert info["shots"][0] == 1
+    _, info, rew, _ = play(s, [SHOT, IDLE, IDLE, IDLE], n=KICK)
+    # The ball leaves after the wind-up: the reward and the count come on that step.
+    t = PARAMS.kick_delay - 1
+    np.testing.assert_allclose(term(info, "shooting/good_shot")[t], [0.16, 0, 0, 0])
+    assert info["shots"][t] == 1 and info["shots"].sum() == 1
     s = place(left=[[0.2, 0.0], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
-    _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
-    np.testing.assert_allclose(term(info, "shooting/far_shot")[0], [-0.08, 0, 0, 0])
+    _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE], n=KICK)
+    np.testing.assert_allclose(term(info, "shooting/far_shot").sum(0), [-0.08, 0, 0, 0])
     # A shot from the middle of the pitch (0.5, 0.3) earns neither.
     s = place(left=[[0.5, 0.3], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
-    _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
-    assert term(info, "shooting/good_shot")[0].sum() == 0
-    assert term(info, "shooting/far_shot")[0].sum() == 0
+    _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE], n=KICK)
+    assert info["shots"].sum() == 1
+    assert term(info, "shooting/good_shot").sum() == 0
+    assert term(info, "shooting/far_shot").sum() == 0
 
 
 def test_good_shot_box_edges():
     """x > 0.66 and |y| <= 0.25: y = 0.25 counts, y = 0.26 and x = 0.65 do not."""
     for (x, y), fires in (((0.7, 0.25), True), ((0.7, -0.26), False), ((0.65, 0.0), False)):
         s = place(left=[[x, y], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
-        _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE])
-        assert (term(info, "shooting/good_shot")[0, 0] == np.float32(0.16)) == fires, (x, y)
+        _, info, _, _ = play(s, [SHOT, IDLE, IDLE, IDLE], n=KICK)
+        assert (term(info, "shooting/good_shot")[:, 0].sum() == np.float32(0.16)) == fires, (x, y)
 
 
 def test_completed_pass_and_reward_scale():
@@ -108,10 +117,12 @@ def test_intercepted_pass_is_lost():
     # A right player stands on the line of the pass.
     right = [[0.56, 0.0], [0.35, -0.41], [0.4, -0.41], [0.45, -0.41]]
     s = place(left=[[0.5, 0.0], [0.65, 0.0], [0.3, -0.3], [0.3, 0.3]], right=right)
-    s, info, _, _ = play(s, [SHORT_PASS, IDLE, IDLE, IDLE], n=3)
-    assert term(info, "passing/lost_pass").sum() == np.float32(-0.4)
+    s, info, _, _ = play(s, [SHORT_PASS, IDLE, IDLE, IDLE], n=KICK + 4,
+                         params=PARAMS.replace(tackle_left=0.0))
+    lost = term(info, "passing/lost_pass")
+    assert lost.sum() == np.float32(-0.4) and lost[:, 0].sum() == np.float32(-0.4)
     assert term(info, "passing/completed_pass").sum() == 0
-    assert int(s.owner) // 5 == 1
+    assert info["possession_changes"][int(np.argmin(lost[:, 0]))] == 1  # the right team has it
 
 
 def test_offside_pass_is_a_foul():
@@ -163,7 +174,7 @@ def test_carrying_into_backcourt_ends_the_episode():
 
 
 def test_tackles_lose_and_regain_the_ball():
-    sure = PARAMS.replace(tackle_min=1.0, tackle_max=1.0, tackle_left=1.0, react_min=0.0)
+    sure = PARAMS.replace(tackle_right=1.0, tackle_left=1.0, react_min=0.0)
     # A right player on the CF's ball takes it: -0.03 for the CF.
     right = [[0.51, 0.0], [0.35, -0.41], [0.4, -0.41], [0.45, -0.41]]
     s = place(right=right)
@@ -180,7 +191,7 @@ def test_sliding_tackle_and_stun():
     right = [[0.52, 0.0], [0.35, -0.41], [0.4, -0.41], [0.45, -0.41]]
     s = place(right=right, owner=6, left=[[0.5, 0.0], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]])
     assert bool(ENV.action_mask(s)[0, SLIDING])
-    won = PARAMS.replace(slide_success=1.0, tackle_min=0.0, tackle_max=0.0, tackle_left=0.0)
+    won = PARAMS.replace(slide_success=1.0, tackle_right=0.0, tackle_left=0.0)
     s2, info, _, _ = play(s, [SLIDING, IDLE, IDLE, IDLE], params=won)
     assert int(s2.owner) == 1 and info["tackles"][0] == 1
     missed = won.replace(slide_success=0.0)
@@ -195,7 +206,7 @@ def test_sliding_tackle_and_stun():
 def test_goal_terminates_with_team_reward():
     s = place(owner=-1, ball=[0.97, 0.0, 0.0], ball_vel=[0.05, 0.0, 0.0],
               stun=jnp.zeros(10, jnp.int32).at[5].set(10), last_touch=jnp.int32(1))
-    s = s.replace(pos=s.pos.at[5].set(jnp.array([1.0, 0.3])))  # the keeper is off his line
+    s = s.replace(pos=s.pos.at[5].set(jnp.array([1.0, 0.3]) * GRF_SCALE))  # off his line
     _, info, rew, done = play(s, [IDLE] * 4)
     assert bool(done.terminated[0]) and info["goals"][0] == 1
     assert rew.team[0] == PARAMS.reward_scale
@@ -234,7 +245,8 @@ def test_game_mode_free_kick_after_offside():
 def test_start_areas_and_ball_owner():
     keys = jax.random.split(jax.random.key(3), 4000)
     _, s = jax.vmap(ENV.reset, in_axes=(0, None))(keys, PARAMS)
-    left, right = np.asarray(s.pos[:, 1:5]), np.asarray(s.pos[:, 6:10])
+    grf = np.asarray(to_grf(s.pos))
+    left, right = grf[:, 1:5], grf[:, 6:10]
     for pos, (x0, x1), h in ((left, (0.51, 0.65), 0.42), (right, (0.66, 0.8), 0.24)):
         x, y = pos[..., 0], pos[..., 1]
         assert x.min() >= x0 and x.max() <= x1 and np.abs(y).max() <= h
@@ -309,10 +321,11 @@ def test_observation_groups_partition_the_vector():
     assert all(a[2] == b[1] for a, b in zip(slices, slices[1:], strict=False))
     obs, s = ENV.reset(jax.random.key(5), PARAMS)
     g = {name: obs[:, a:b] for name, a, b in slices}
-    np.testing.assert_allclose(g["ball"][:, :3], np.broadcast_to(s.ball, (4, 3)))
+    ball = np.r_[np.asarray(to_grf(s.ball[:2])), float(s.ball[2]) + 0.11]  # GRF's z at rest
+    np.testing.assert_allclose(g["ball"][:, :3], np.broadcast_to(ball, (4, 3)), rtol=1e-6)
     np.testing.assert_array_equal(g["action_mask"], ENV.action_mask(s).astype(np.float32))
     # Player-ball: the relative position of the ball and its distance, per agent.
-    rel = np.asarray(s.ball[:2] - s.pos[1:5])
+    rel = np.asarray(to_grf(s.ball[:2] - s.pos[1:5]))
     np.testing.assert_allclose(g["player_ball"][:, :2], rel, atol=1e-6)
     np.testing.assert_allclose(g["player_ball"][:, 2], np.linalg.norm(rel, axis=1), atol=1e-5)
     # The one-hot owner.
@@ -349,3 +362,46 @@ def test_determinism_and_vmap_equivalence():
 def test_football_is_discrete_only(bad):
     with pytest.raises(ValueError, match="valid choices: discrete"):
         envs.make("football", action=bad)
+
+
+# -- the measured mechanics -------------------------------------------------------------------
+
+
+def test_rolling_ball_follows_the_fitted_deceleration():
+    """v' = v - (0.0062 v^2 + 0.117) m/s per step above 2 m/s, then -0.16 m/s: from 30 m/s
+    the next speeds are 24.303 and 20.5211... (worked by hand), and 1.0 -> 0.84."""
+    from envs.football.physics import ball_flight
+
+    ball, vel = jnp.array([10.0, 0.0, 0.0]), jnp.array([3.0, 0.0, 0.0])  # 30 m/s
+    ball, vel = ball_flight(ball, vel, PARAMS)
+    np.testing.assert_allclose(float(vel[0]) * 10, 30 - (0.0062 * 900 + 0.117), rtol=1e-5)
+    np.testing.assert_allclose(float(ball[0]), 13.0, rtol=1e-6)
+    v1 = 24.303
+    _, vel = ball_flight(ball, vel, PARAMS)
+    np.testing.assert_allclose(float(vel[0]) * 10, v1 - (0.0062 * v1 * v1 + 0.117), rtol=1e-5)
+    _, slow = ball_flight(ball, jnp.array([0.1, 0.0, 0.0]), PARAMS)
+    np.testing.assert_allclose(float(slow[0]) * 10, 0.84, rtol=1e-5)
+
+
+def test_a_kick_waits_for_the_wind_up_and_is_lost_with_the_ball():
+    s = place()
+    s1, info, _, _ = play(s, [SHORT_PASS, IDLE, IDLE, IDLE], n=1)
+    assert int(s1.owner) == 1 and info["passes"].sum() == 0 and int(s1.pending) > 0
+    assert not np.asarray(ENV.action_mask(s1))[0, 9:13].any()  # no second kick meanwhile
+    # A right defender on the ball during the wind-up takes it, and the kick never happens.
+    right = [[0.51, 0.0], [0.35, -0.41], [0.4, -0.41], [0.45, -0.41]]
+    s = place(right=right)
+    s2, info, _, _ = play(s, [SHORT_PASS, IDLE, IDLE, IDLE], n=KICK,
+                          params=PARAMS.replace(tackle_right=1.0, tackle_left=0.0))
+    assert info["passes"].sum() == 0 and int(s2.owner) >= 5
+
+
+def test_the_nearest_left_player_runs_to_a_loose_ball_whatever_his_action():
+    """GRF's magnet: the RM, nearest to a loose ball behind him, runs back to it under idle
+    and even while his sticky direction says right."""
+    s = place(owner=-1, ball=[0.45, 0.2, 0.0], last_touch=jnp.int32(7),
+              direction=jnp.array([0, RIGHT, 0, 0], jnp.int32))
+    s = s.replace(pos=s.pos.at[2].set(jnp.array([0.5, 0.2]) * GRF_SCALE))
+    before = float(s.pos[2, 0])
+    s2, _, _, _ = play(s, [IDLE, RIGHT, IDLE, IDLE], n=3)
+    assert float(s2.pos[2, 0]) < before - 0.5  # moved back toward the ball, in metres

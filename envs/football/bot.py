@@ -1,37 +1,47 @@
-"""The scripted players: the right team's rule-based bot and both goalkeepers.
+"""The scripted players: the right team's rule-based bot and both goalkeepers (metres).
 
-GRF's built-in AI is C++ in the engine; its behaviour is publicly described (and sketched in
-``gfootball/env/players/bot.py``) as: press the ball carrier, shoot near goal, dribble toward
-goal, pass when pressed. This module implements that behaviour in its own way, for the
-half court, with one strength knob in ``[0, 1]`` in place of GRF's difficulty:
+The paper's right team is GRF's built-in C++ AI at difficulty 0.05. This module implements
+behaviour of the same kind in its own way, as measured on the real engine at that
+difficulty (``docs/football-engine-measurements.md``): defenders do not press a carrier to
+contact but stand ``contain_distance`` goal-side of him (a standing carrier was never
+tackled; one running into a defender lost the ball 9 times in 10); the others mark the left
+attacker of the same role goal-side; the keeper holds the ball-goal line and rushes a carrier
+who comes within ``keeper_rush``, and moves across to where a ball flying at the goal will
+cross the line (so that far shots are easier to save); a right carrier sprints for the left
+goal (the backcourt end comes first) and passes to the freest teammate with probability
+``bot_pass_prob`` a step while a left player is within ``press_radius``; the keeper with the
+ball passes out long.
+The left goalkeeper stays at his goal: the half court's play ends before reaching him.
 
-* the outfield player nearest the ball chases it (sprinting with probability ``strength``);
-* the others mark the left attacker of the same role, standing ``mark_distance`` goal-side;
-* a right carrier dribbles toward the left goal (x = -1) and, when a left player is within
-  ``press_radius``, passes with probability ``bot_pass_prob`` per step to the teammate with
-  the most space;
-* the right goalkeeper stands on the line between the ball and the goal centre, at most
-  ``keeper_out`` from the line; with the ball he passes to the freest teammate;
-* the left goalkeeper stays on his line at (-1, 0): the half court's play never reaches him.
-
-Strength scales how often a bot player reacts to the play (``react_min`` at 0, every step at
-1), how likely its tackles succeed and how likely the keeper holds a fast shot (env.py).
+Strength ``s`` in ``[0, 1]`` plays GRF's difficulty. GRF multiplies every stat of a team's
+players by ``0.3 + 0.7 s`` (``player.cpp``); here :func:`stat` scales how often a bot
+player reacts to the play, and, in env.py, its tackles and the keeper's saves, relative to
+their measured values at the paper's 0.05.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.football.physics import norm, unit
+from envs.football.physics import X_M, norm, unit
 
 LEFT_GK, RIGHT_GK = 0, 5
 CONTROLLED = slice(1, 5)  # CF, RM, LB, RB of the left team
 RIGHT_OUTFIELD = slice(6, 10)
 SHORT, LONG, HIGH, SHOT = 1, 2, 3, 4
-RIGHT_GOAL = jnp.array([1.0, 0.0])
-LEFT_GOAL = jnp.array([-1.0, 0.0])
-# Support positions of a right attack: lateral offsets of the four outfield players.
-_SUPPORT_Y = jnp.array([-0.2, -0.07, 0.07, 0.2])
+PAPER_STRENGTH = 0.05
+LEFT_GOAL = jnp.array([-X_M, 0.0])
+# Lateral offsets (metres) of the four right outfield players supporting a right attack.
+_SUPPORT_Y = jnp.array([-17.0, -6.0, 6.0, 17.0])
+
+
+def stat(strength):
+    """GRF's stat multiplier of a team at difficulty ``strength``."""
+    return 0.3 + 0.7 * strength
+
+
+def right_goal(p):
+    return jnp.array([p.goal_line * X_M, 0.0])
 
 
 def freest(pos, candidates, opponents, exclude):
@@ -41,50 +51,60 @@ def freest(pos, candidates, opponents, exclude):
     return jnp.argmax(jnp.where(candidates == exclude, -jnp.inf, gap))
 
 
-def decide(s, p, react_draw, pass_draw, sprint_draw):
+def decide(s, p, react_draw, pass_draw):
     """The scripted players' intentions this step.
 
-    Returns ``want_dir [10, 2]`` (unit vectors, rows 1-4 unused), ``sprint [10]``,
+    Returns ``want_dir [10, 2]`` (unit vectors; rows 1-4 unused), ``sprint [10]``,
     ``kick [10]`` (0 or SHORT/LONG/...) and ``kick_target [10]`` (a player index).
-    ``react_draw [10]``, ``pass_draw``, ``sprint_draw``: uniform draws in [0, 1)."""
+    ``react_draw [10]`` and ``pass_draw``: uniform draws in [0, 1)."""
     pos, ball = s.pos, s.ball[:2]
+    goal = right_goal(p)
     right_ids = jnp.arange(6, 10)
     left_ids = jnp.arange(1, 5)
     owner_team = jnp.where(s.owner < 0, -1, s.owner // 5)
+    carrier_pos = pos[jnp.clip(s.owner, 0, 9)]
 
-    # Defending or contesting a loose ball: the nearest outfield player chases, others mark.
+    # Defending: the nearest outfield player contains the carrier (or runs to a loose ball),
+    # the others mark their man goal-side.
     d_ball = norm(pos[RIGHT_OUTFIELD] - ball)
     chaser = jnp.argmin(d_ball)
-    mark = pos[CONTROLLED] + p.mark_distance * unit(RIGHT_GOAL - pos[CONTROLLED])
-    target_def = mark.at[chaser].set(ball)
+    contain = ball + p.contain_distance * unit(goal - ball)
+    chase = jnp.where(owner_team == 0, contain, ball)
+    mark = pos[CONTROLLED] + p.mark_distance * unit(goal - pos[CONTROLLED])
+    target_def = mark.at[chaser].set(chase)
 
     # Attacking: the carrier heads for the left goal, the rest spread out ahead of him.
-    carrier_pos = pos[jnp.clip(s.owner, 0, 9)]
-    support = jnp.stack([jnp.full(4, carrier_pos[0] - 0.1), _SUPPORT_Y], axis=1)
+    support = jnp.stack([jnp.full(4, carrier_pos[0] - 5.0), _SUPPORT_Y], axis=1)
     is_carrier = right_ids == s.owner
     target_att = jnp.where(is_carrier[:, None], LEFT_GOAL, support)
 
     attacking = owner_team == 1
     target = jnp.where(attacking, target_att, target_def)
     want = unit(target - pos[RIGHT_OUTFIELD])
-    arrived = norm(target - pos[RIGHT_OUTFIELD]) < 0.01
-    want = jnp.where(arrived[:, None], 0.0, want)
+    want = jnp.where((norm(target - pos[RIGHT_OUTFIELD]) < 0.3)[:, None], 0.0, want)
 
-    # Goalkeepers.
-    to_ball = ball - RIGHT_GOAL
-    gk_spot = RIGHT_GOAL + jnp.minimum(p.keeper_out, 0.3 * norm(to_ball)) * unit(to_ball)
-    gk_spot = gk_spot.at[0].set(jnp.minimum(gk_spot[0], 1.0 - 0.005))
-    gk_want = unit(gk_spot - pos[RIGHT_GK]) * (norm(gk_spot - pos[RIGHT_GK]) > 0.003)
-    lgk_want = unit(LEFT_GOAL - pos[LEFT_GK]) * (norm(LEFT_GOAL - pos[LEFT_GK]) > 0.003)
+    # The right keeper: on the ball-goal line, or rushing a carrier who comes close.
+    to_ball = ball - goal
+    spot = goal + jnp.minimum(p.keeper_out, 0.3 * norm(to_ball)) * unit(to_ball)
+    rush = (owner_team == 0) & (norm(to_ball) < p.keeper_rush)
+    spot = jnp.where(rush, ball, spot)
+    # A ball flying at the goal: move across to where it will cross the line.
+    vx, vy = s.ball_vel[0], s.ball_vel[1]
+    incoming = (s.owner < 0) & (vx > 0.5)
+    cross_y = ball[1] + vy * (goal[0] - ball[0]) / jnp.where(incoming, vx, 1.0)
+    spot = jnp.where(incoming, jnp.stack([goal[0] - 0.5, jnp.clip(cross_y, -5.0, 5.0)]), spot)
+    spot = spot.at[0].set(jnp.minimum(spot[0], goal[0] - 1.0))  # never behind his line
+    gk_want = unit(spot - pos[RIGHT_GK]) * (norm(spot - pos[RIGHT_GK]) > 0.2)
+    gk_want = jnp.where(s.owner == RIGHT_GK, 0.0, gk_want)  # with the ball he stands and kicks
+    lgk_want = unit(LEFT_GOAL - pos[LEFT_GK]) * (norm(LEFT_GOAL - pos[LEFT_GK]) > 0.2)
 
     computed = jnp.zeros((10, 2)).at[6:10].set(want).at[RIGHT_GK].set(gk_want)
     computed = computed.at[LEFT_GK].set(lgk_want)
-    react = react_draw < p.react_min + p.opponent_strength * (1.0 - p.react_min)
+    react = react_draw < p.react_min + (1.0 - p.react_min) * stat(p.opponent_strength)
     react = react | (jnp.arange(10) == RIGHT_GK) | (jnp.arange(10) == s.owner)
     want_dir = jnp.where(react[:, None], computed, s.bot_dir)
 
-    sprint = jnp.zeros(10, bool).at[6 + chaser].set(
-        (sprint_draw < p.opponent_strength) & ~attacking)
+    sprint = jnp.zeros(10, bool).at[6:10].set(is_carrier | (jnp.arange(4) == chaser))
     sprint = sprint.at[RIGHT_GK].set(True)
 
     # Kicks: a pressed right carrier passes; the keeper always passes out.

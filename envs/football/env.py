@@ -28,50 +28,53 @@ bottom-right, bottom, bottom-left; "top" is y < 0), 9 long pass, 10 high pass, 1
 12 shot, 13 sprint, 14 release direction, 15 release sprint, 16 sliding, 17 dribble,
 18 release dribble. As in GRF, a direction, sprint and dribble are sticky: they hold until
 released (idle keeps them). ``env.action_mask(state)`` allows: idle and the directions
-always; passes, the shot and dribble only to the ball carrier; sliding only while the left
+always; passes, the shot and dribble only to the ball carrier (no kick during a wind-up);
+sliding only while the left
 team does not have the ball; sprint / release sprint, dribble / release dribble, release
 direction only when they change something. An illegal action is treated as idle.
 
-The simulation (one step = 0.1 s of game time, as GRF's 10 env steps per second):
+The simulation runs in metres (GRF's units are anisotropic: 54.4 m per x-unit, 83.6 m per
+y-unit, both measured) at one step = 0.1 s, with the constants measured on GRF 2.10.2
+(``docs/football-engine-measurements.md``; :class:`FootballParams` marks what is not):
 
-* players accelerate by at most ``accel`` per step toward their wanted velocity: run speed,
-  sprint speed, slower with the ball (``carry_factor``) and when dribbling
-  (``dribble_factor``), slower the more tired (the tired factor grows while sprinting);
-* a carried ball sits ``carry_offset`` in front of the carrier; a kicked ball flies and rolls
-  (:mod:`.physics`): gravity, bounces, air drag, rolling friction;
-* a loose ball is taken by the nearest player within ``control_radius`` while it is below
-  ``control_height``; the kicker cannot touch it for ``kick_cooldown`` steps, so passes can be
-  intercepted by whichever opponent reaches the ball first;
-* passes go to the teammate the passer faces best (short: nearer ones preferred, long and
-  high: farther ones), aimed at where he will be, with a small angular error;
-* a shot is aimed at the goal's far side from the keeper with an angular error
-  (``shot_error``), so its chance falls with distance and angle; the keeper, positioned
-  between ball and goal, reaches balls within ``keeper_radius`` and holds a fast one with a
-  probability that grows with the opponent strength, else is stunned for a few steps;
-* a right defender touching the carrier (``tackle_radius``) takes the ball with a per-step
-  probability (``tackle_min`` .. ``tackle_max`` with strength, halved against a dribbler); a
-  left player does with ``tackle_left``; a slide reaches ``slide_radius`` and succeeds with
-  ``slide_success``, and a missed slide stuns the slider for ``slide_stun`` steps;
+* players approach their wanted velocity exponentially (run 5.0 m/s, sprint 7.83 m/s; 5.14
+  and 7.49 with the ball, 4.16 dribbling); 90 % of run speed after 6 steps, of sprint speed
+  after ~14, a stop in ~5; turning falls out of the same rule; the tired factor grows 7.1e-4
+  per metre and, as measured, neither recovers nor slows a player within an episode;
+* a kick button starts a wind-up: the ball leaves 5 steps later (4 for a high pass) if the
+  carrier still has it, at the speed and rise the real engine gave at the receiver's
+  distance (interpolated between 12, 23 and 34 m), with a small angular error; a shot flies
+  at 30 m/s toward the far side of the goal from the keeper, with a larger error;
+* a loose ball flies (gravity, quadratic drag, GRF's bounce) or rolls (the fitted
+  ``v' = v - (0.0062 v^2 + 0.117)`` m/s a step); the nearest player to its path within
+  ``control_radius`` (0.6 m) takes it while it is low enough; the kicker not for 3 steps;
+* GRF's ball "magnet": while the ball is loose, the left player nearest to it runs to it
+  whatever his action says (the real engine does this for the designated player);
+* duels: a right defender within ``tackle_radius`` of a left carrier wins the ball with
+  ``tackle_right`` a step (fitted to the measured 9 in 10 runs at a defender lost), the keeper
+  with ``keeper_tackle``, a left player with ``tackle_left``; against a dribbler half as
+  often; a slide reaches ``slide_radius`` and succeeds with ``slide_success``, and a missed
+  slide stuns the slider for ``slide_stun`` steps; the keeper holds a fast ball he reaches
+  with ``save_prob``, else is beaten and stunned;
 * out of bounds: the ball over a side line or the goal line (not in the goal) goes to the
-  nearest player of the other team than the last to touch it (a throw-in, corner or goal
-  kick, shown in the game-mode one-hot for that step); play restarts at once;
+  nearest outfield player of the other team than the last to touch it (the keeper for a goal
+  kick): a throw-in, corner or goal kick, shown in the game-mode one-hot for that step;
 * offside: a left outfield player is offside when beyond both the ball and the second-last
   right player; receiving a pass played while he was offside is a foul, and the right team
   gets the ball (a free kick).
 
-Where this differs from GRF (besides being a 2-D point-mass model):
+Where this differs from GRF (besides being a 2-D point-mass model with a ball height):
 
-* no animations, body contact, fouls other than offside, cards, fatigue over a full match,
-  ball spin or headers; restarts are immediate; "game mode" is normal except on the step
-  of a restart;
+* no animations beyond the kick wind-up, no body contact, fouls other than offside, cards,
+  headers, ball spin or the "knock-on" of dribble plus sprint; a player need not be moving to
+  take a ball (GRF's must); the initial carrier has the ball from the first step (GRF's gets
+  it after ~3 steps of moving); restarts are immediate and nobody is teleported (GRF moves
+  every player at a set piece); "game mode" is normal except on the step of a restart;
 * passes pick their receiver by facing and distance, not by GRF's engine heuristics;
-  shot success comes from the angular error and the keeper model, not from GRF's ball
-  physics against a 3-D goalkeeper animation;
-* the opponent is :mod:`.bot`, not GRF's C++ AI; ``opponent_strength`` (0.05 as the paper's
-  difficulty) plays the role of GRF's difficulty but is not calibrated to it;
+* the opponent is :mod:`.bot`, not GRF's C++ AI; ``opponent_strength`` (0.05, the paper's
+  difficulty) scales the bot's tackles, saves and reactions by GRF's stat factor
+  ``0.3 + 0.7 s`` relative to 0.05, but is not calibrated beyond the measurements at 0.05;
 * the left goalkeeper is idle at his goal (the half court's play ends before reaching him);
-* the constants are GRF-like magnitudes, to be calibrated against the real engine
-  (``docs/football-engine-measurements.md``); each is a field of :class:`FootballParams`;
 * ``reward_scale`` multiplies both reward streams (the table's factor 5; the paper does not
   say whether it multiplies or divides); the ``info`` counts are never scaled.
 """
@@ -86,7 +89,18 @@ from flax import struct
 
 from envs.core import Done, MultiAgentEnv, Rewards, uniform
 from envs.football import bot, observation, rewards
-from envs.football.physics import DIRECTIONS, ball_flight, kick_velocity, move_players, norm, unit
+from envs.football.physics import (
+    DIRECTIONS,
+    GRF_SCALE,
+    Y_M,
+    ball_flight,
+    closest_approach,
+    kick_velocity,
+    move_players,
+    norm,
+    to_grf,
+    unit,
+)
 
 N_PLAYERS = 10
 N_AGENTS = 4
@@ -101,75 +115,88 @@ ACTION_NAMES = ("idle", "left", "top_left", "top", "top_right", "right", "bottom
                 "release_dribble")
 # Game modes (GRF's order).
 NORMAL, GOAL_KICK, FREE_KICK, CORNER, THROW_IN = 0, 2, 3, 4, 5
-N_RANDOM = 24  # uniform draws per step
+N_RANDOM = 20  # uniform draws per step
+BALL_RADIUS = 0.11  # metres: GRF reports a ball at rest at z = 0.11
 
 
 @struct.dataclass
 class FootballParams:
+    """Every constant of the env. Lengths in metres, speeds in metres per step (0.1 s)
+    unless the name says m/s; areas and thresholds of the paper in GRF units. "Measured":
+    on GRF 2.10.2 (``docs/football-engine-measurements.md``)."""
+
     max_steps: int = 3000
-    opponent_strength: float = 0.05  # the bot's strength in [0, 1] (the paper's difficulty)
+    opponent_strength: float = 0.05  # the bot's GRF-like difficulty in [0, 1]
     reward_scale: float = 5.0
-    # --- start areas (appendix B.2) ---
+    # --- appendix B.2, GRF units ---
     left_x: tuple = (0.51, 0.65)
     right_x: tuple = (0.66, 0.8)
     left_half_width: float = 0.42
     right_half_width: float = 0.24
-    # --- pitch ---
     field_half_width: float = 0.42
-    goal_half_width: float = 0.044
-    goal_height: float = 0.1
-    player_x_limit: float = 1.05
-    player_y_limit: float = 0.47
-    # --- players (units per step) ---
-    run_speed: float = 0.010
-    sprint_speed: float = 0.015
-    accel: float = 0.003
-    carry_factor: float = 0.9
-    dribble_factor: float = 0.7
-    tired_gain: float = 0.002
-    tired_recover: float = 0.0005
-    tired_slowdown: float = 0.3
-    stun_damping: float = 0.7
-    # --- ball ---
-    carry_offset: float = 0.006
-    gravity: float = 0.0098  # ball units per step^2
-    bounce: float = 0.5
-    min_bounce: float = 0.005
-    air_drag: float = 0.99
-    ground_friction: float = 0.94
-    pass_reach: float = 0.7
-    short_pass_min: float = 0.02
-    short_pass_max: float = 0.05
-    long_pass_speed: float = 0.045
-    long_pass_loft: float = 0.5
-    high_pass_speed: float = 0.035
-    shot_speed: float = 0.08
-    shot_vz: float = 0.01
-    pass_error: float = 0.05  # radians (uniform half-width)
-    shot_error: float = 0.12  # radians (uniform half-width) per unit of distance, plus 0.02
-    control_radius: float = 0.015
-    control_height: float = 0.03
-    kick_cooldown: int = 3
+    goal_line: float = 1.011  # measured (55 m)
+    goal_half_width: float = 0.0443  # measured (3.7 m)
+    goal_height: float = 2.5  # metres (GRF's goalHeight)
+    rim_x: float = 1.04  # measured player limits
+    rim_y: float = 0.468
+    # --- players (measured) ---
+    run_speed: float = 0.500  # 5.0 m/s
+    sprint_speed: float = 0.783  # 7.83 m/s
+    carry_run_speed: float = 0.514
+    carry_sprint_speed: float = 0.749
+    dribble_speed: float = 0.416
+    accel_run: float = 0.33  # 90 % of run speed after 6 steps
+    accel_sprint: float = 0.16  # 90 % of sprint speed after 13-16 steps
+    brake: float = 0.5  # a sprinter stops in ~5 steps
+    tired_per_metre: float = 7.1e-4  # no recovery, no effect on speed (measured up to 0.17)
+    # --- ball (measured unless noted) ---
+    carry_offset: float = 0.5  # the ball 0.44 m ahead running, 0.8-1.1 m sprinting
+    gravity: float = 9.81  # m/s^2
+    bounce: float = 0.62  # GRF's ball.cpp
+    bounce_loss: float = 0.6  # m/s, ball.cpp
+    min_bounce: float = 0.5  # m/s: slower bounces stop (not measured)
+    air_drag: float = 0.0015  # 1/m: v' = v - c v^2 per step in m/s (ball.cpp's 0.015 v^2 /s)
+    roll_quadratic: float = 0.0062  # rolling: v' = v - (0.0062 v^2 + 0.117) m/s
+    roll_constant: float = 0.117
+    roll_slow: float = 0.16  # m/s per step below roll_slow_below
+    roll_slow_below: float = 2.0
+    pass_distances: tuple = (12.0, 23.0, 34.0)  # receiver distances of the measurements
+    short_pass_speed: tuple = (14.8, 23.8, 30.6)  # m/s
+    short_pass_rise: tuple = (1.4, 2.6, 4.6)  # vertical m/s
+    long_pass_speed: tuple = (16.1, 27.6, 30.6)
+    long_pass_rise: tuple = (1.6, 3.1, 5.9)
+    high_pass_speed: tuple = (12.6, 18.1, 24.9)
+    high_pass_rise: tuple = (4.4, 6.2, 8.0)
+    shot_speed: float = 30.0
+    shot_rise: float = 1.2
+    kick_delay: int = 5  # steps from the button to the ball leaving (4 for a high pass)
+    high_pass_delay: int = 4
+    pass_error: float = 0.04  # radians, uniform half-width (not measured)
+    shot_error: float = 0.15  # radians, uniform half-width (not measured)
+    control_radius: float = 0.6  # possession registers at 0.46-0.53 m
+    control_height: float = 1.5  # not measured (no headers)
+    kick_cooldown: int = 3  # steps the kicker cannot touch his kick (not measured)
     # --- duels ---
-    tackle_radius: float = 0.012
-    tackle_left: float = 0.2
-    tackle_min: float = 0.05
-    tackle_max: float = 0.4
-    slide_radius: float = 0.03
-    slide_success: float = 0.5
-    slide_stun: int = 8
+    tackle_radius: float = 1.0  # not measured
+    tackle_right: float = 0.38  # per step in reach, at the paper's 0.05 (fits 9/10 and 7/10)
+    tackle_left: float = 0.25  # not measured; with the next two, fitted to GRF's
+    # random-policy possession changes and goals
+    slide_radius: float = 2.5  # not measured
+    slide_success: float = 0.3  # not measured
+    slide_stun: int = 8  # not measured
     # --- keeper and bot (bot.py) ---
-    keeper_radius: float = 0.03
-    keeper_height: float = 0.08
-    keeper_out: float = 0.06
-    save_min: float = 0.3
-    save_max: float = 0.9
-    fast_ball: float = 0.04
+    keeper_radius: float = 2.5  # reach with a dive (not measured)
+    keeper_height: float = 2.5
+    keeper_out: float = 3.0
+    keeper_rush: float = 12.0
+    keeper_tackle: float = 0.3  # per step in reach: fits 8/10 runs at the keeper lost
+    save_prob: float = 0.9  # he holds a fast ball he reaches, at 0.05 (not measured)
     keeper_stun: int = 5
     react_min: float = 0.5
-    mark_distance: float = 0.04
-    press_radius: float = 0.05
-    bot_pass_prob: float = 0.2
+    contain_distance: float = 1.6  # measured: defenders stood 1.6 m off a standing carrier
+    mark_distance: float = 2.0
+    press_radius: float = 3.0
+    bot_pass_prob: float = 0.05
     # --- table B.3 ---
     r_out_of_field: float = -0.02
     r_offside_enter: float = -0.04
@@ -189,6 +216,8 @@ class FootballParams:
 
 @struct.dataclass
 class FootballState:
+    """Positions and velocities in metres (per step); see :mod:`.physics`."""
+
     pos: jax.Array  # [10, 2]
     vel: jax.Array  # [10, 2] per step
     facing: jax.Array  # [10, 2] unit: the last direction of motion
@@ -200,6 +229,8 @@ class FootballState:
     last_touch: jax.Array  # player who touched the ball last
     last_team: jax.Array  # team that had the ball last (0 left, 1 right)
     kick_timer: jax.Array  # steps before the last kicker may touch the ball again
+    pending: jax.Array  # kind of the kick being wound up by the carrier (0: none)
+    pending_timer: jax.Array  # steps until the ball leaves
     pass_from: jax.Array  # player whose pass is travelling, -1 if none
     pass_offside: jax.Array  # [10] offside when that pass was played
     offside: jax.Array  # [10] in an offside position now
@@ -218,11 +249,16 @@ def team_of(player):
 
 def offside_flags(pos, ball):
     """``[10]``: left outfield players beyond both the ball and the second-last right
-    player (the keeper counts); the right team is never offside (it attacks the backcourt)."""
+    player (the keeper counts), in the right team's half; the right team is never offside
+    (it attacks the backcourt)."""
     second_last = jnp.sort(pos[5:, 0])[-2]
     line = jnp.maximum(second_last, ball[0])
     left = (jnp.arange(N_PLAYERS) >= 1) & (jnp.arange(N_PLAYERS) < 5)
     return left & (pos[:, 0] > line) & (pos[:, 0] > 0.0)
+
+
+def at_feet(pos, facing, holder, p):
+    return jnp.concatenate([pos[holder] + p.carry_offset * facing[holder], jnp.zeros(1)])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,6 +287,10 @@ class Football(MultiAgentEnv):
     def sample_actions(self, key):
         return jax.random.randint(key, (N_AGENTS,), 0, observation.N_ACTIONS)
 
+    def observe(self, state, params=None) -> jax.Array:
+        """``[4, OBS_DIM]``, table B.4, in GRF's units."""
+        return observation.observe(_in_grf_units(state), self.action_mask(state, params))
+
     # -- reset -----------------------------------------------------------------------------
     def reset(self, key, params):
         u = uniform(key, (17,))
@@ -259,20 +299,22 @@ class Football(MultiAgentEnv):
                           params.left_half_width * (2.0 * u[4:8] - 1.0)], axis=1)
         right = jnp.stack([rx0 + (rx1 - rx0) * u[8:12],
                            params.right_half_width * (2.0 * u[12:16] - 1.0)], axis=1)
-        pos = jnp.concatenate([jnp.array([[-1.0, 0.0]]), left, jnp.array([[1.0, 0.0]]), right])
+        keepers = jnp.array([[-1.0, 0.0], [params.goal_line, 0.0]])
+        pos = jnp.concatenate([keepers[:1], left, keepers[1:], right]) * GRF_SCALE
         owner = 1 + jnp.minimum((u[16] * 4).astype(jnp.int32), 3)
         facing = jnp.zeros((N_PLAYERS, 2)).at[:5, 0].set(1.0).at[5:, 0].set(-1.0)
-        ball = jnp.concatenate([pos[owner] + params.carry_offset * facing[owner], jnp.zeros(1)])
+        ball = at_feet(pos, facing, owner, params)
         state = FootballState(
             pos=pos, vel=jnp.zeros((N_PLAYERS, 2)), facing=facing, tired=jnp.zeros(N_PLAYERS),
             stun=jnp.zeros(N_PLAYERS, jnp.int32), ball=ball, ball_vel=jnp.zeros(3),
             owner=owner, last_touch=owner, last_team=jnp.int32(0), kick_timer=jnp.int32(0),
+            pending=jnp.int32(0), pending_timer=jnp.int32(0),
             pass_from=jnp.int32(-1), pass_offside=jnp.zeros(N_PLAYERS, bool),
             offside=offside_flags(pos, ball), direction=jnp.zeros(N_AGENTS, jnp.int32),
             sprint=jnp.zeros(N_AGENTS, bool), dribble=jnp.zeros(N_AGENTS, bool),
             history=jnp.zeros((N_AGENTS, 4), jnp.int32), bot_dir=jnp.zeros((N_PLAYERS, 2)),
             game_mode=jnp.int32(NORMAL), step=jnp.int32(0))
-        return observation.observe(state, self.action_mask(state, params)), state
+        return self.observe(state, params), state
 
     # -- masks -----------------------------------------------------------------------------
     def action_mask(self, state, params=None) -> jax.Array:
@@ -281,8 +323,9 @@ class Football(MultiAgentEnv):
         has_ball = s.owner == jnp.arange(1, 5)
         left_has = team_of(s.owner) == 0
         free = s.stun[1:5] == 0
+        can_kick = has_ball & free & (s.pending == 0)
         always = jnp.ones(N_AGENTS, bool)
-        cols = [always] * 9 + [has_ball & free] * 4 + [
+        cols = [always] * 9 + [can_kick] * 4 + [
             ~s.sprint, s.direction > 0, s.sprint, ~left_has & free,
             has_ball & ~s.dribble, s.dribble]
         return jnp.stack(cols, axis=1)
@@ -292,9 +335,10 @@ class Football(MultiAgentEnv):
         p, s = params, state
         u = uniform(key, (N_RANDOM,))
         ids = jnp.arange(N_PLAYERS)
+        agents = ids[1:5]
         legal = jnp.take_along_axis(self.action_mask(s, p), actions[:, None], 1)[:, 0]
         a = jnp.where(legal, actions, IDLE).astype(jnp.int32)
-        strength = p.opponent_strength
+        power = bot.stat(p.opponent_strength) / bot.stat(bot.PAPER_STRENGTH)
 
         # 1. Sticky actions of the controlled players.
         is_dir = (a >= 1) & (a <= 8)
@@ -302,52 +346,57 @@ class Football(MultiAgentEnv):
         sprint = jnp.where(a == SPRINT, True, jnp.where(a == RELEASE_SPRINT, False, s.sprint))
         dribble = jnp.where(a == DRIBBLE, True, jnp.where(a == RELEASE_DRIBBLE, False,
                                                           s.dribble))
-        dribble = dribble & (s.owner == jnp.arange(1, 5))
+        dribble = dribble & (s.owner == agents)
 
         # 2. The scripted players' intentions.
-        bot_dir, bot_sprint, bot_kick, bot_target = bot.decide(s, p, u[:10], u[10], u[11])
+        bot_dir, bot_sprint, bot_kick, bot_target = bot.decide(s, p, u[:10], u[10])
 
-        # 3. A kick by the carrier.
-        kind_of_action = jnp.select([a == SHORT_PASS, a == LONG_PASS, a == HIGH_PASS, a == SHOT],
-                                    [bot.SHORT, bot.LONG, bot.HIGH, bot.SHOT], 0)
-        kinds = bot_kick.at[1:5].set(kind_of_action)
+        # 3. Kicks: a button starts the carrier's wind-up; the ball leaves kick_delay steps
+        # later if he still has it.
+        requested = jnp.select([a == SHORT_PASS, a == LONG_PASS, a == HIGH_PASS, a == SHOT],
+                               [bot.SHORT, bot.LONG, bot.HIGH, bot.SHOT], 0)
         carrier = jnp.clip(s.owner, 0, N_PLAYERS - 1)
-        kind = jnp.where((s.owner >= 0) & (s.stun[carrier] == 0), kinds[carrier], 0)
-        kicked = kind > 0
+        request = bot_kick.at[1:5].set(requested)[carrier]
+        request = jnp.where((s.owner >= 0) & (s.stun[carrier] == 0) & (s.pending == 0),
+                            request, 0)
+        delay = jnp.where(request == bot.HIGH, p.high_pass_delay, p.kick_delay)
+        pending = jnp.where(request > 0, request, s.pending)
+        timer = jnp.where(request > 0, delay, s.pending_timer) - 1
+        kicked = (pending > 0) & (timer <= 0) & (s.owner >= 0)
+        kind = jnp.where(kicked, pending, 0)
+        pending = jnp.where(kicked, 0, pending)
+        timer = jnp.where(kicked, 0, jnp.maximum(timer, 0))
         origin = s.ball[:2]
         receiver = jnp.where(carrier >= 5, bot_target[carrier],
                              self._pass_receiver(s, carrier, kind))
-        lead = jnp.clip(norm(s.pos[receiver] - origin) / 0.03, 0.0, 15.0)
+        lead = jnp.clip(norm(s.pos[receiver] - origin) / 2.0, 0.0, 15.0)  # ~20 m/s ball
         aim_pass = s.pos[receiver] + s.vel[receiver] * lead
+        goal = bot.right_goal(p)
         keeper_y = s.pos[bot.RIGHT_GK, 1]
-        aim_shot = jnp.array([1.0, jnp.where(keeper_y >= origin[1], -0.7, 0.7)
-                              * p.goal_half_width])
+        far_post = jnp.where(keeper_y >= origin[1], -0.6, 0.6) * p.goal_half_width * Y_M
         is_shot = kind == bot.SHOT
-        aim = jnp.where(is_shot, aim_shot, aim_pass)
-        dist_goal = norm(bot.RIGHT_GOAL - origin)
-        spread = jnp.where(is_shot, p.shot_error * dist_goal + 0.02, p.pass_error)
-        angle = spread * (2.0 * u[12] - 1.0)
+        aim = jnp.where(is_shot, goal.at[1].set(far_post), aim_pass)
+        angle = jnp.where(is_shot, p.shot_error, p.pass_error) * (2.0 * u[11] - 1.0)
         rel = aim - origin
         c, sn = jnp.cos(angle), jnp.sin(angle)
         aim = origin + jnp.stack([c * rel[0] - sn * rel[1], sn * rel[0] + c * rel[1]])
-        kick_vel = kick_velocity(kind, origin, aim, p)
         left_kick = kicked & (carrier >= 1) & (carrier <= 4)
         is_pass = kicked & ~is_shot
-        ball_vel = jnp.where(kicked, kick_vel, s.ball_vel)
+        ball_vel = jnp.where(kicked, kick_velocity(kind, origin, aim, p), s.ball_vel)
         owner = jnp.where(kicked, -1, s.owner)
         kick_timer = jnp.where(kicked, p.kick_cooldown, jnp.maximum(s.kick_timer - 1, 0))
         pass_from = jnp.where(is_pass, carrier, jnp.where(kicked, -1, s.pass_from))
         pass_offside = jnp.where(is_pass, s.offside, s.pass_offside)
         last_touch = jnp.where(kicked, carrier, s.last_touch)
-        shot_from = jnp.where((left_kick & is_shot & (ids[1:5] == carrier))[:, None],
-                              origin, jnp.nan)
+        shot_from = jnp.where((left_kick & is_shot & (agents == carrier))[:, None],
+                              to_grf(s.pos[1:5]), jnp.nan)
 
-        # 4. Slides by controlled players.
-        sliding = (a == SLIDING)
+        # 4. Slides by controlled players (a one-step button).
+        sliding = a == SLIDING
         slide_reach = norm(s.pos[1:5] - s.ball[:2]) < p.slide_radius
         right_has = team_of(owner) == 1
         slide_hit = sliding & slide_reach & (right_has | (owner < 0)) & (
-            u[13:17] < jnp.where(owner < 0, 1.0, p.slide_success))
+            u[12:16] < jnp.where(owner < 0, 1.0, p.slide_success))
         slider = jnp.argmax(slide_hit)
         slide_won = slide_hit.any()
         slide_tackle = slide_won & right_has
@@ -356,77 +405,83 @@ class Football(MultiAgentEnv):
         tackled = jnp.where(slide_tackle, owner, -1)
         owner = jnp.where(slide_won, 1 + slider, owner)
 
-        # 5. Movement.
-        tired = s.tired
+        # 5. Movement. GRF's "magnet": the left player nearest a loose ball runs to it,
+        # whatever his action says.
         want = bot_dir.at[1:5].set(jnp.asarray(DIRECTIONS)[direction])
+        d_loose = jnp.where((stun[1:5] == 0) & ~((agents == last_touch) & (kick_timer > 0)),
+                            norm(s.pos[1:5] - s.ball[:2]), jnp.inf)
+        magnet = (owner < 0) & (agents == jnp.argmin(d_loose) + 1)
+        want = want.at[1:5].set(jnp.where(magnet[:, None], unit(s.ball[:2] - s.pos[1:5]),
+                                          want[1:5]))
         sprinting = bot_sprint.at[1:5].set(sprint)
-        moving = norm(want) > 0
-        speed = jnp.where(sprinting, p.sprint_speed, p.run_speed) * (
-            1.0 - p.tired_slowdown * tired)
         with_ball = ids == owner
-        speed = speed * jnp.where(with_ball, p.carry_factor, 1.0)
         dribbling = jnp.zeros(N_PLAYERS, bool).at[1:5].set(dribble)
-        speed = speed * jnp.where(dribbling & with_ball, p.dribble_factor, 1.0)
-        tired = jnp.clip(tired + jnp.where(sprinting & moving, p.tired_gain, -p.tired_recover),
-                         0.0, 1.0)
-        pos, vel = move_players(s.pos, s.vel, want, speed, stun > 0, p)
-        facing = jnp.where((norm(vel) > 1e-4)[:, None], unit(vel), s.facing)
+        speed = jnp.where(with_ball, jnp.where(sprinting, p.carry_sprint_speed,
+                                               p.carry_run_speed),
+                          jnp.where(sprinting, p.sprint_speed, p.run_speed))
+        speed = jnp.where(dribbling & with_ball, p.dribble_speed, speed)
+        pos, vel = move_players(s.pos, s.vel, want, speed, sprinting, stun > 0, p)
+        tired = jnp.minimum(s.tired + p.tired_per_metre * norm(pos - s.pos), 0.99)
+        facing = jnp.where((norm(vel) > 1e-3)[:, None], unit(vel), s.facing)
 
         # 6. The ball.
         owned = owner >= 0
         holder = jnp.clip(owner, 0, N_PLAYERS - 1)
         flown, flown_vel = ball_flight(s.ball, ball_vel, p)
-        carried = jnp.concatenate([pos[holder] + p.carry_offset * facing[holder], jnp.zeros(1)])
-        ball = jnp.where(owned & ~kicked, carried, flown)
-        ball_vel = jnp.where(owned & ~kicked, jnp.concatenate([vel[holder], jnp.zeros(1)]),
-                             flown_vel)
+        ball = jnp.where(owned, at_feet(pos, facing, holder, p), flown)
+        ball_vel = jnp.where(owned, jnp.concatenate([vel[holder], jnp.zeros(1)]), flown_vel)
 
         # 7. Duels for a carried ball: the nearest opponent in reach may take it.
         carrier_team = team_of(owner)
         d_ball = norm(pos - ball[:2])
-        opponent = (team_of(ids) != carrier_team) & (stun == 0) & owned & ~kicked
-        opponent = opponent & (ids != bot.LEFT_GK)
-        in_reach = opponent & (d_ball < p.tackle_radius)
+        opponent = (team_of(ids) != carrier_team) & (stun == 0) & owned
+        # (a keeper holding the ball cannot be tackled)
+        in_reach = opponent & (d_ball < p.tackle_radius) & (ids != bot.LEFT_GK) & (
+            owner != bot.RIGHT_GK)
         challenger = jnp.argmin(jnp.where(in_reach, d_ball, jnp.inf))
-        carrier_dribbles = dribbling[holder]
-        p_tackle = jnp.where(challenger >= 5, p.tackle_min + strength * (
-            p.tackle_max - p.tackle_min), p.tackle_left)
-        p_tackle = p_tackle * jnp.where(carrier_dribbles, 0.5, 1.0)
-        steal = in_reach.any() & (u[17] < p_tackle) & ~slide_won
+        p_tackle = jnp.select([challenger == bot.RIGHT_GK, challenger >= 5],
+                              [p.keeper_tackle * power, p.tackle_right * power], p.tackle_left)
+        p_tackle = p_tackle * jnp.where(dribbling[holder], 0.5, 1.0)
+        steal = in_reach.any() & (u[16] < p_tackle) & ~slide_won
         tackled = jnp.where(steal, owner, tackled)
         owner = jnp.where(steal, challenger, owner)
         tackle_by_left = (steal & (challenger >= 1) & (challenger <= 4)) | slide_tackle
 
-        # 8. A loose ball: the nearest player in reach takes it (a fast one may beat the keeper).
+        # 8. A loose ball: the nearest player to its path this step takes it, if low enough;
+        # the keeper holds one he reaches with probability save_prob (else is beaten).
         loose = owner < 0
         keeper = ids == bot.RIGHT_GK
         reach = jnp.where(keeper, p.keeper_radius, p.control_radius)
         height = jnp.where(keeper, p.keeper_height, p.control_height)
-        can = (d_ball < reach) & (ball[2] < height) & (stun == 0) & (ids != bot.LEFT_GK)
+        path = closest_approach(s.ball[:2], ball[:2], pos)
+        can = (path < reach) & (ball[2] < height) & (stun == 0) & (ids != bot.LEFT_GK)
         can = can & ~((ids == last_touch) & (kick_timer > 0)) & loose
-        taker = jnp.argmin(jnp.where(can, d_ball, jnp.inf))
-        fast = norm(ball_vel[:2]) > p.fast_ball
-        p_hold = jnp.where(fast & (taker == bot.RIGHT_GK),
-                           p.save_min + strength * (p.save_max - p.save_min), 1.0)
-        took = can.any() & (u[18] < p_hold)
-        fumbled = can.any() & ~took & (taker == bot.RIGHT_GK)
-        stun = stun.at[bot.RIGHT_GK].set(jnp.where(fumbled, p.keeper_stun, stun[bot.RIGHT_GK]))
+        taker = jnp.argmin(jnp.where(can, path, jnp.inf))
+        fast = norm(ball_vel[:2]) > 1.0  # faster than 10 m/s: a shot or a hard pass
+        p_hold = jnp.where(fast & (taker == bot.RIGHT_GK), jnp.minimum(p.save_prob * power, 1.0),
+                           1.0)
+        took = can.any() & (u[17] < p_hold)
+        beaten = can.any() & ~took
+        stun = stun.at[bot.RIGHT_GK].set(jnp.where(beaten, p.keeper_stun, stun[bot.RIGHT_GK]))
         owner = jnp.where(took, taker, owner)
+        holder = jnp.clip(owner, 0, N_PLAYERS - 1)
+        ball = jnp.where(owner >= 0, at_feet(pos, facing, holder, p), ball)
 
-        # 9. Goal, backcourt, out of bounds, offside.
-        goal = (ball[0] > 1.0) & (jnp.abs(ball[1]) <= p.goal_half_width) & (
-            ball[2] < p.goal_height)
-        backcourt = ball[0] < 0.0
-        out_side = jnp.abs(ball[1]) > p.field_half_width
-        out_end = (ball[0] > 1.0) & ~goal
-        out = (out_side | out_end) & ~goal & ~backcourt
+        # 9. Goal, backcourt, out of bounds, offside (in GRF units).
+        bx, by = to_grf(ball[:2])
+        goal_scored = (bx > p.goal_line) & (jnp.abs(by) <= p.goal_half_width) & (
+            ball[2] < p.goal_height) & (owner != bot.RIGHT_GK)
+        backcourt = bx < 0.0
+        out_side = jnp.abs(by) > p.field_half_width
+        out_end = (bx > p.goal_line) & ~goal_scored
+        out = (out_side | out_end) & ~goal_scored & ~backcourt
         touch_team = team_of(jnp.where(owner >= 0, owner, last_touch))
         award = 1 - touch_team
         restart_mode = jnp.where(out_side, THROW_IN, jnp.where(award == 0, CORNER, GOAL_KICK))
-        new_owner = owner != s.owner
-        received = new_owner & (owner >= 1) & (owner <= 4) & (pass_from >= 1) & (
+        received = (owner != s.owner) & (owner >= 1) & (owner <= 4) & (pass_from >= 1) & (
             pass_from <= 4) & (owner != pass_from)
         foul = received & pass_offside[jnp.clip(owner, 0, 9)]
+        d_ball = norm(pos - ball[:2])
         mates_of = jnp.where(award == 0, (ids >= 1) & (ids <= 4), ids >= 6)
         d_spot = jnp.where(jnp.where(out, mates_of, ids >= 6), d_ball, jnp.inf)
         restart_to = jnp.where(out & out_end & (award == 1), bot.RIGHT_GK, jnp.argmin(d_spot))
@@ -435,8 +490,7 @@ class Football(MultiAgentEnv):
         game_mode = jnp.where(out, restart_mode, jnp.where(foul, FREE_KICK, NORMAL))
         # A carried ball (kept, won or given at a restart) is at the carrier's feet.
         holder = jnp.clip(owner, 0, N_PLAYERS - 1)
-        spot = jnp.concatenate([pos[holder] + p.carry_offset * facing[holder], jnp.zeros(1)])
-        ball = jnp.where(owner >= 0, spot, ball)
+        ball = jnp.where(owner >= 0, at_feet(pos, facing, holder, p), ball)
         ball_vel = jnp.where(owner >= 0, jnp.concatenate([vel[holder], jnp.zeros(1)]),
                              ball_vel)
         ball_vel = jnp.where(restart, 0.0, ball_vel)
@@ -456,27 +510,31 @@ class Football(MultiAgentEnv):
         last_team = jnp.where(owner >= 0, new_team, s.last_team)
         offside = offside_flags(pos, ball)
         into_back = backcourt & (team_of(last_touch) == 0)
+        # A wind-up ends when its kicker no longer has the ball.
+        keep = owner == s.owner
+        pending = jnp.where(keep, pending, 0)
+        timer = jnp.where(keep, timer, 0)
 
-        agents = ids[1:5]
         ev = rewards.Events(
-            pos=pos[1:5], offside=offside[1:5], was_offside=s.offside[1:5], shot_from=shot_from,
-            pass_completed=completed & (agents == passer),
+            pos=to_grf(pos[1:5]), offside=offside[1:5], was_offside=s.offside[1:5],
+            shot_from=shot_from, pass_completed=completed & (agents == passer),
             pass_lost=lost & (agents == passer), pass_offside=foul & (agents == passer),
             lost_ball=(agents == tackled) & (team_of(owner) == 1),
             regained=agents == regained_by, into_backcourt=into_back & (agents == last_touch))
         individual, terms = rewards.individual(ev, p)
-        team = goal.astype(jnp.float32)
+        team = goal_scored.astype(jnp.float32)
 
         history = jnp.concatenate([s.history[:, 1:], a[:, None]], axis=1)
         step = s.step + 1
         new = FootballState(
             pos=pos, vel=vel, facing=facing, tired=tired, stun=stun, ball=ball,
             ball_vel=ball_vel, owner=owner, last_touch=last_touch, last_team=last_team,
-            kick_timer=jnp.where(gained, 0, kick_timer), pass_from=pass_from,
-            pass_offside=pass_offside, offside=offside, direction=direction, sprint=sprint,
+            kick_timer=jnp.where(gained, 0, kick_timer), pending=pending,
+            pending_timer=timer, pass_from=pass_from, pass_offside=pass_offside,
+            offside=offside, direction=direction, sprint=sprint,
             dribble=dribble & (owner == agents), history=history, bot_dir=bot_dir,
             game_mode=game_mode, step=step)
-        terminated = goal | backcourt
+        terminated = goal_scored | backcourt
         truncated = (step >= p.max_steps) & ~terminated
         info = {
             "goals": team,
@@ -486,19 +544,27 @@ class Football(MultiAgentEnv):
             "possession_changes": possession_change.astype(jnp.float32),
             **{f"reward/{k}": v for k, v in terms.items()},
         }
-        obs = observation.observe(new, self.action_mask(new, p))
-        return (obs, new, Rewards(individual=individual * p.reward_scale,
-                                  team=team * p.reward_scale),
+        return (self.observe(new, p), new,
+                Rewards(individual=individual * p.reward_scale, team=team * p.reward_scale),
                 Done(terminated=terminated, truncated=truncated), info)
 
     def _pass_receiver(self, s, passer, kind):
         """The left teammate (players 1-4) a left passer aims at: the best facing one, short
-        passes preferring near mates and long or high passes far ones."""
+        passes preferring near mates (within ~20 m) and long or high passes far ones."""
         mates = jnp.arange(1, 5)
         rel = s.pos[mates] - s.pos[passer]
-        d = norm(rel)
+        d = norm(rel) / 20.0
         facing = jnp.sum(unit(rel) * s.facing[passer], axis=-1)
-        score = facing + jnp.where(kind == bot.SHORT, -2.0 * d, 0.5 * d)
+        score = facing + jnp.where(kind == bot.SHORT, -d, 0.5 * d)
         score = jnp.where(mates == passer, -jnp.inf, score)
         return mates[jnp.argmax(score)]
+
+
+def _in_grf_units(s: FootballState) -> FootballState:
+    """The state as GRF's observations give it: positions and per-step directions in GRF
+    units, the ball's height in metres above its resting height (0.11 m, as GRF reports)."""
+    ball = jnp.concatenate([to_grf(s.ball[:2]), s.ball[2:] + BALL_RADIUS])
+    ball_vel = jnp.concatenate([to_grf(s.ball_vel[:2]), s.ball_vel[2:]])
+    return s.replace(pos=to_grf(s.pos), vel=to_grf(s.vel), ball=ball, ball_vel=ball_vel)
+
 

@@ -1,9 +1,11 @@
 """Player and ball motion of the half-court football env, one env step (0.1 s) at a time.
 
-Positions are in GRF's observation units (x in [-1, 1] along the pitch, y in [-0.42, 0.42]
-across it), speeds in units per step. The ball's height ``z`` and vertical speed are in the
-same units as the engine reports ``ball[2]``. Every constant is a field of
-:class:`envs.football.env.FootballParams`; these functions only integrate.
+The simulation runs in metres (x along the pitch, y across it, z up) and metres per step;
+observations and the table B.3 thresholds are in GRF's units, which are anisotropic: one
+x-unit is 54.4 m and one y-unit 83.6 m (measured on the real engine, see
+``docs/football-engine-measurements.md``). :func:`to_grf` and :func:`from_grf` convert.
+Every physical constant is a field of :class:`envs.football.env.FootballParams`; these
+functions only integrate.
 """
 
 from __future__ import annotations
@@ -11,11 +13,24 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+X_M, Y_M = 54.4, 83.6  # metres per GRF observation unit along x and y (measured)
+GRF_SCALE = np.array([X_M, Y_M], np.float32)
+DT = 0.1  # seconds per env step (GRF: 10 steps per second, measured)
+
 # GRF's eight directions (actions 1-8: left, top-left, top, top-right, right, bottom-right,
-# bottom, bottom-left), unit vectors; row 0 is "no direction". GRF's "top" is y < 0.
+# bottom, bottom-left), unit vectors in metres; row 0 is "no direction". "Top" is y < 0.
 _RAW = np.array([[0, 0], [-1, 0], [-1, -1], [0, -1], [1, -1], [1, 0], [1, 1], [0, 1], [-1, 1]],
                 np.float32)
 DIRECTIONS = _RAW / np.maximum(np.linalg.norm(_RAW, axis=1, keepdims=True), 1.0)
+
+
+def to_grf(xy):
+    """Metres -> GRF observation units (positions or per-step displacements)."""
+    return xy / GRF_SCALE
+
+
+def from_grf(xy):
+    return xy * GRF_SCALE
 
 
 def norm(v):
@@ -28,74 +43,77 @@ def unit(v):
     return jnp.where(n > 1e-9, v / jnp.where(n > 1e-9, n, 1.0), 0.0)
 
 
-def move_players(pos, vel, want_dir, speed, stunned, p):
-    """Accelerate each player toward ``want_dir * speed`` by at most ``p.accel`` per step
-    (a stunned player, e.g. after a slide, only coasts and slows down), then move and keep
-    him inside the physical area around the half court. ``[P, 2]`` arrays, ``speed [P]``."""
-    dv = want_dir * speed[:, None] - vel
-    dv_n = norm(dv)[:, None]
-    dv = dv * jnp.minimum(1.0, p.accel / jnp.maximum(dv_n, 1e-9))
-    vel = jnp.where(stunned[:, None], vel * p.stun_damping, vel + dv)
-    pos = pos + vel
-    lo = jnp.array([-1.0, -p.player_y_limit])
-    hi = jnp.array([p.player_x_limit, p.player_y_limit])
-    new = jnp.clip(pos, lo, hi)
-    vel = jnp.where(new != pos, 0.0, vel)  # a player stopped by the boundary loses that speed
-    return new, vel
+def move_players(pos, vel, want_dir, speed, sprinting, stunned, p):
+    """Velocities approach ``want_dir * speed`` exponentially: by ``accel_run`` or
+    ``accel_sprint`` of the gap per step when speeding up or turning, ``brake`` when
+    slowing to a stop (measured: 90 % of run speed after 6 steps, of sprint speed after
+    13-16, a sprinter stopped in 5). A stunned player (after a slide) only slows down.
+    Positions are kept inside the pitch's rim. ``[P, 2]`` arrays, ``speed [P]``."""
+    target = want_dir * speed[:, None]
+    stopping = norm(target) < 1e-6
+    rate = jnp.where(stopping, p.brake, jnp.where(sprinting, p.accel_sprint, p.accel_run))
+    rate = jnp.where(stunned, p.brake, rate)
+    target = jnp.where(stunned[:, None], 0.0, target)
+    vel = vel + (target - vel) * rate[:, None]
+    vel = jnp.where(norm(vel)[:, None] < 1e-4, 0.0, vel)
+    new = pos + vel
+    lo = jnp.array([-X_M, -p.rim_y * Y_M])
+    hi = jnp.array([p.rim_x * X_M, p.rim_y * Y_M])
+    clipped = jnp.clip(new, lo, hi)
+    vel = jnp.where(clipped != new, 0.0, vel)  # a player stopped by the rim loses that speed
+    return clipped, vel
+
+
+def roll(speed_mps, p):
+    """One step of rolling deceleration of a ball at ``speed_mps`` (m/s), the least-squares
+    fit to the real engine: ``v' = v - (c2 v^2 + c0)`` down to 2 m/s, then -0.16 m/s a step."""
+    fast = speed_mps - (p.roll_quadratic * speed_mps**2 + p.roll_constant)
+    slow = speed_mps - p.roll_slow
+    return jnp.maximum(jnp.where(speed_mps >= p.roll_slow_below, fast, slow), 0.0)
 
 
 def ball_flight(ball, ball_vel, p):
-    """One step of a loose ball: gravity and bounces in the air, air drag, rolling friction on
-    the ground. ``ball [3]`` = (x, y, z), ``ball_vel [3]`` per step."""
+    """One step of a loose ball (metres, metres per step): in the air, gravity, quadratic
+    air drag and bounces (restitution 0.62, minus 0.06 m/s, GRF's ``ball.cpp``); on the
+    ground, :func:`roll`."""
     airborne = (ball[2] > 1e-6) | (ball_vel[2] > 1e-6)
     xy = ball[:2] + ball_vel[:2]
     z = ball[2] + ball_vel[2]
-    vz = ball_vel[2] - p.gravity
+    g = p.gravity * DT * DT  # m/step per step
+    vz = ball_vel[2] - g
     landed = airborne & (z <= 0.0)
-    bounce = -vz * p.bounce
-    vz = jnp.where(landed, jnp.where(bounce > p.min_bounce, bounce, 0.0), vz)
+    bounce = -vz * p.bounce - p.bounce_loss * DT
+    vz = jnp.where(landed, jnp.where(bounce > p.min_bounce * DT, bounce, 0.0), vz)
     z = jnp.maximum(z, 0.0)
-    on_ground = ~airborne | (landed & (vz == 0.0))
-    vz = jnp.where(on_ground, 0.0, vz)
-    vxy = ball_vel[:2] * jnp.where(airborne, p.air_drag, p.ground_friction)
-    vxy = jnp.where(norm(vxy) < 1e-5, 0.0, vxy)  # a rolling ball comes to rest
+    vz = jnp.where(~airborne | (landed & (vz == 0.0)), 0.0, vz)
+    s = norm(ball_vel[:2]) / DT  # m/s
+    s_air = s - p.air_drag * s * s * DT
+    s_new = jnp.where(airborne, s_air, roll(s, p))
+    vxy = unit(ball_vel[:2]) * (jnp.maximum(s_new, 0.0) * DT)[..., None]
     return jnp.concatenate([xy, z[None]]), jnp.concatenate([vxy, vz[None]])
 
 
-def ground_pass_speed(dist, p):
-    """Initial speed of a rolling pass over ``dist``: the ball has spent ``p.pass_reach`` of
-    its rolling range (``v0 / (1 - friction)``) when it arrives, within GRF-like bounds."""
-    v0 = dist * (1.0 - p.ground_friction) / p.pass_reach
-    return jnp.clip(v0, p.short_pass_min, p.short_pass_max)
-
-
-def lofted_vz(dist, speed, p):
-    """Vertical speed that lands a ball kicked at horizontal ``speed`` after ``dist``: the
-    flight's step count ``T`` solves ``speed * (1 - drag^T) / (1 - drag) = dist`` (air drag
-    per step), and ``z_T = T vz - g T (T - 1) / 2 = 0`` gives ``vz = g (T - 1) / 2``."""
-    reach = jnp.clip(dist * (1.0 - p.air_drag) / speed, 0.0, 0.95)
-    steps = jnp.where(p.air_drag < 1.0, jnp.log1p(-reach) / jnp.log(p.air_drag), dist / speed)
-    steps = jnp.clip(jnp.round(steps), 2.0, 60.0)
-    return 0.5 * p.gravity * (steps - 1.0)
-
-
 def kick_velocity(kind, origin, target, p):
-    """``[3]`` velocity of a kick from ``origin`` toward ``target`` (both ``[2]``).
+    """``[3]`` velocity (m/step) of a kick from ``origin`` toward ``target`` (metres).
 
-    ``kind``: 1 short pass (rolling), 2 long pass (driven, low arc), 3 high pass (lofted,
-    lands near the target), 4 shot (hard, slightly rising). 0 gives zeros."""
+    ``kind``: 1 short pass, 2 long pass, 3 high pass, 4 shot. A pass's speed and rise are
+    interpolated in the distance to the target from the real engine's measurements at 12,
+    23 and 34 m (``pass_distances``); a shot has one speed and rise. 0 gives zeros."""
     d = target - origin
     dist = norm(d)
-    u = unit(d)
-    short = ground_pass_speed(dist, p)
-    long_vz = lofted_vz(dist * p.long_pass_loft, p.long_pass_speed, p)
-    high_vz = lofted_vz(dist, p.high_pass_speed, p)
+    at = lambda table: jnp.interp(dist, jnp.asarray(p.pass_distances), jnp.asarray(table))
     speed = jnp.select([kind == 1, kind == 2, kind == 3, kind == 4],
-                       [short, p.long_pass_speed, p.high_pass_speed, p.shot_speed], 0.0)
-    vz = jnp.select([kind == 2, kind == 3, kind == 4], [long_vz, high_vz, p.shot_vz], 0.0)
-    return jnp.concatenate([u * speed, vz[None]])
+                       [at(p.short_pass_speed), at(p.long_pass_speed), at(p.high_pass_speed),
+                        p.shot_speed], 0.0)
+    rise = jnp.select([kind == 1, kind == 2, kind == 3, kind == 4],
+                      [at(p.short_pass_rise), at(p.long_pass_rise), at(p.high_pass_rise),
+                       p.shot_rise], 0.0)
+    return jnp.concatenate([unit(d) * speed * DT, (rise * DT)[None]])
 
 
-def rotate(v, angle):
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+def closest_approach(a, b, points):
+    """Distance of each of ``points [P, 2]`` to the segment ``a -> b`` (the ball's path in
+    one step), so that a fast ball cannot pass a player between two steps unseen."""
+    ab = b - a
+    t = jnp.clip(jnp.sum((points - a) * ab, -1) / jnp.maximum(jnp.sum(ab * ab), 1e-9), 0.0, 1.0)
+    return norm(points - (a + t[:, None] * ab))
