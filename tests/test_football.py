@@ -405,3 +405,31 @@ def test_the_nearest_left_player_runs_to_a_loose_ball_whatever_his_action():
     before = float(s.pos[2, 0])
     s2, _, _, _ = play(s, [IDLE, RIGHT, IDLE, IDLE], n=3)
     assert float(s2.pos[2, 0]) < before - 0.5  # moved back toward the ball, in metres
+
+
+# GRF 2.10.2's travel times (docs/football-engine-measurements.md, measured with
+# tools/gfootball/measure.py): steps after the ball leaves the foot until it has covered 0.2 and
+# 0.4 x-units, for a receiver 0.62 x-units ahead (passes) and for a shot.
+REAL_TRAVEL = {SHORT_PASS: (5, 9), 9: (5, 9.5), HIGH_PASS: (5, 11), SHOT: (5, 11)}
+
+
+@pytest.mark.parametrize("action", sorted(REAL_TRAVEL))
+def test_pass_and_shot_travel_times_match_the_real_engine(action):
+    s = place(left=[[0.3, 0.0], [0.92, 0.0], [0.1, -0.3], [0.1, 0.3]])
+    x0, left_at, reached = None, None, {}
+    for t in range(40):
+        _, s, _, _, _ = STEP(jax.random.key(t), s, jnp.array([action if t == 0 else IDLE,
+                                                              IDLE, IDLE, IDLE]), PARAMS)
+        if left_at is None and int(s.owner) < 0:
+            left_at, x0 = t, float(s.ball[0]) - float(s.ball_vel[0])  # where it was kicked
+        if left_at is not None:
+            moved = (float(s.ball[0]) - x0) / 54.4
+            for d in (0.2, 0.4):
+                if moved >= d and d not in reached:
+                    reached[d] = t - left_at + 1
+    assert left_at == (PARAMS.high_pass_delay if action == HIGH_PASS else PARAMS.kick_delay) - 1
+    # Within 3 steps. Measured here: short and long passes and the shot take 4 and 8 steps,
+    # the high pass 5 and 10, against GRF's 5 and 9 to 11: the JAX ball runs a step ahead
+    # (GRF reports a 5-frame average of its ball), the shot 3 steps at 0.4 (GRF's slows sooner).
+    for d, real in zip((0.2, 0.4), REAL_TRAVEL[action], strict=True):
+        assert abs(reached[d] - real) <= 3, (action, d, reached, real)

@@ -1,0 +1,123 @@
+"""envs/football against the real engine, GRF 2.10.2 (slow; needs tools/gfootball/install.sh).
+
+Both engines play the paper's half court under the same two policies of
+``tests/grf_reference.py``: uniform random actions, and "everyone sprints right, the carrier
+shoots past x = 0.75". The statistics compared, and the bands they must fall in, are stated
+in each test; the values measured on this machine are in docs/football-engine-measurements.md
+and docs/RESULTS.md. The bands are wide where the JAX model is known to differ (its
+docstring lists how): they catch a broken env, not a small calibration gap.
+
+    python -m pytest -m slow tests/test_football_engine.py
+"""
+
+from __future__ import annotations
+
+import functools
+
+import grf_reference as grf
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(grf.grf_python() is None,
+                       reason="GRF not installed (tools/gfootball/install.sh)"),
+]
+
+ENV, PARAMS = envs.make("football")
+N_GRF_EPISODES = 60
+SHOT_X = 0.75
+
+
+@functools.cache
+def grf_stats(policy: str) -> dict:
+    rec = grf.collect(policy, n_episodes=N_GRF_EPISODES, seed=1)
+    ep = rec["episode"]
+    changes = 0
+    good_shots = shots = 0
+    outside = agent_steps = 0
+    for e in np.unique(ep):
+        team = rec["ball_owned_team"][ep == e]
+        owned = team[team >= 0]
+        changes += int(np.sum(owned[1:] != owned[:-1]))
+        acts = rec["actions"][ep == e]
+        left = rec["left_team"][ep == e][:, 1:5]  # [T, 4, 2]
+        valid = acts[:, 0] >= 0
+        owner = rec["ball_owned_player"][ep == e]
+        shooting = (acts == grf.SHOT) & (team[:, None] == 0) & (
+            owner[:, None] == np.arange(1, 5)) & valid[:, None]
+        xy = left[shooting]
+        shots += len(xy)
+        good_shots += int(np.sum((xy[:, 0] > 0.66) & (np.abs(xy[:, 1]) <= 0.25)))
+        out = (left[..., 0] < 0) | (left[..., 0] > 1) | (np.abs(left[..., 1]) > 0.42)
+        outside += int(out[valid].sum())
+        agent_steps += int(valid.sum()) * 4
+    n = len(np.unique(ep))
+    return dict(length=rec["ep_length"].mean(), goals=np.mean(rec["ep_end"] == grf.END_GOAL),
+                changes=changes / n, good_shot_share=good_shots / max(shots, 1),
+                out_share=outside / agent_steps)
+
+
+@functools.cache
+def jax_stats(policy: str) -> dict:
+    auto = envs.AutoReset(ENV)
+
+    def game(key):
+        _, s = ENV.reset(key, PARAMS)
+
+        def body(s, k):
+            k1, k2 = jax.random.split(k)
+            if policy == "random":  # uniform over all 19, as GRF's (illegal ones are idle)
+                a = jax.random.randint(k1, (4,), 0, 19)
+            else:
+                x = s.pos[1:5, 0] / 54.4
+                mine = s.owner == jnp.arange(1, 5)
+                a = jnp.where(s.sprint, 5, 13)
+                a = jnp.where(mine & (x > SHOT_X), 12, a)
+            _, s2, _, d, info = auto.step(k2, s, a, PARAMS)
+            return s2, (info, d.episode_over)
+
+        return jax.lax.scan(body, s, jax.random.split(key, 3000))[1]
+
+    info, over = jax.jit(jax.vmap(game))(jax.random.split(jax.random.key(0), 16))
+    n = float(over.sum())
+    shots = float(info["shots"].sum())
+    good = float((info["reward/shooting/good_shot"] > 0).sum())
+    outside = float((info["reward/position/out_of_field"] < 0).mean())
+    return dict(length=16 * 3000 / n, goals=float(info["goals"].sum()) / n,
+                changes=float(info["possession_changes"].sum()) / n,
+                good_shot_share=good / max(shots, 1.0), out_share=outside)
+
+
+@pytest.mark.parametrize("policy", ["random", "scripted"])
+def test_episode_lengths_agree_within_30_percent(policy):
+    ours, real = jax_stats(policy)["length"], grf_stats(policy)["length"]
+    assert 0.7 < ours / real < 1.3, (ours, real)
+
+
+def test_goals_per_episode():
+    """Random play scores (almost) never in either engine; the scripted rush scores now and
+    then: GRF 0.07 a game in 200 episodes, the JAX env within [0.02, 0.25]."""
+    assert grf_stats("random")["goals"] < 0.05 and jax_stats("random")["goals"] < 0.05
+    assert 0.0 < grf_stats("scripted")["goals"] < 0.25
+    assert 0.02 < jax_stats("scripted")["goals"] < 0.25
+
+
+@pytest.mark.parametrize("policy", ["random", "scripted"])
+def test_possession_changes_within_a_factor_of_three(policy):
+    ours, real = jax_stats(policy)["changes"], grf_stats(policy)["changes"]
+    assert real > 0 and 1 / 3 < ours / real < 3, (ours, real)
+
+
+def test_where_the_good_shot_reward_fires():
+    """Under the scripted rush, the share of shots that earn table B.3's +0.16 (x > 0.66,
+    |y| <= 0.25) agrees within 0.25; and the share of random-play agent-steps out of the
+    field (-0.02 each) within a factor of 2."""
+    ours, real = jax_stats("scripted"), grf_stats("scripted")
+    assert abs(ours["good_shot_share"] - real["good_shot_share"]) < 0.25, (ours, real)
+    o, r = jax_stats("random")["out_share"], grf_stats("random")["out_share"]
+    assert r > 0 and 0.5 < o / r < 2, (o, r)
