@@ -302,20 +302,30 @@ def bootstrap_band(y, confidence: float = 0.95):
 
 def plot_curves(path: Path, curves: dict, title: str, smooth: int = 1):
     """The paper's figure-2 layout: team return per episode (top) and exp of the mean
-    individual reward per step (bottom) against env steps; the mean across seeds, with each
-    seed drawn thin when there are fewer than ``BAND_MIN_SEEDS``, else a bootstrap band.
-    ``curves``: label -> (env_steps [E], team [S, E], exp_individual [S, E]). With ``smooth``
-    > 1 each seed's curve is first a trailing mean over that many evaluations, and the
-    title says so."""
+    individual reward per step (bottom) against env steps (see :func:`plot_panels`).
+    ``curves``: label -> (env_steps [E], team [S, E], exp_individual [S, E])."""
+    plot_panels(path, {k: (x, (team, ind)) for k, (x, team, ind) in curves.items()},
+                ("team reward per episode", "exp(mean individual reward per step)"), title,
+                smooth)
+
+
+def plot_panels(path: Path, curves: dict, ylabels: tuple, title: str, smooth: int = 1):
+    """One panel per ``ylabels`` entry, stacked, against env steps: the mean across seeds,
+    with each seed drawn thin when there are fewer than ``BAND_MIN_SEEDS``, else a bootstrap
+    band. ``curves``: label -> (env_steps [E], (y [S, E] per panel)). With ``smooth`` > 1
+    each seed's curve is first a trailing mean over that many evaluations, and the title
+    says so."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(6, 6.5), sharex=True)
+    n = len(ylabels)
+    fig, axes = plt.subplots(n, 1, figsize=(6, 3.25 * n), sharex=True)
+    axes = np.atleast_1d(axes)
     counts = set()
-    for label, (x, team, ind) in curves.items():
-        for ax, y in zip(axes, (team, ind), strict=True):
+    for label, (x, ys) in curves.items():
+        for ax, y in zip(axes, ys, strict=True):
             y = trailing_mean(y, smooth)
             m = y.mean(0)
             (line,) = ax.plot(x, m, label=label)
@@ -327,9 +337,9 @@ def plot_curves(path: Path, curves: dict, title: str, smooth: int = 1):
             elif n_seeds >= BAND_MIN_SEEDS:
                 low, high = bootstrap_band(y)
                 ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2)
-    axes[0].set_ylabel("team reward per episode")
-    axes[1].set_ylabel("exp(mean individual reward per step)")
-    axes[1].set_xlabel("environment steps")
+    for ax, ylabel in zip(axes, ylabels, strict=True):
+        ax.set_ylabel(ylabel)
+    axes[-1].set_xlabel("environment steps")
     few, many = min(counts), max(counts)
     seeds = f"{few}" if few == many else f"{few}-{many}"
     lines = [title, f"mean of {seeds} seed(s)"

@@ -74,6 +74,7 @@ def redraw(folder: Path, smooth: int = 1) -> int:
             title = f"{c['scenario']} ({c['action']})"
             common.plot_curves(cmp_dir / "curves.png", curves, title, smooth)
             n += 1
+            n += _figure4(cmp_dir, title, smooth)
             for panel, methods in ABLATION_PANELS.items():
                 if all(m in curves for m in methods):
                     common.plot_curves(cmp_dir / f"curves-{panel}.png",
@@ -82,6 +83,44 @@ def redraw(folder: Path, smooth: int = 1) -> int:
                     n += 1
     print(f"re-drew {n} figure(s) under {folder}")
     return 0
+
+
+# Figure 4 (football): the evaluation's counts per game of 3,000 steps, pi_T's.
+FIGURE4 = {"eval/goals": "goals per game", "eval/tackles": "tackles per game",
+           "eval/passes": "passes per game", "eval/shots": "shots per game"}
+
+
+def _has_counts(run_dir: Path) -> bool:
+    header = (run_dir / "metrics.csv").open().readline().strip().split(",")
+    return all(c in header for c in FIGURE4)
+
+
+def _figure4(cmp_dir: Path, title: str, smooth: int) -> int:
+    """``curves-figure4.png``: goals, tackles, passes and shots per game, when every run
+    of the comparison logged them (the football env's ``eval_counts``)."""
+    runs = _run_dirs(cmp_dir)
+    if not runs or not all(_has_counts(r) for r in runs):
+        return 0
+    curves = {}
+    for run_dir in runs:
+        x, ev = common.read_curves(run_dir, tuple(FIGURE4))
+        curves[run_dir.name] = (x, tuple(ev[c] for c in FIGURE4))
+    common.plot_panels(cmp_dir / "curves-figure4.png", curves, tuple(FIGURE4.values()),
+                       f"{title}: figure 4", smooth)
+    return 1
+
+
+def _figure4_table(runs) -> str:
+    """Markdown table of the figure-4 counts: the last evaluation and the mean over the
+    run's evaluations after the first, mean ± 95% t-interval over seeds."""
+    head = "| method | " + " | ".join(f"{v}, final | {v.split()[0]}, run mean"
+                                       for v in FIGURE4.values())
+    lines = [head + " |", "|---" * (1 + 2 * len(FIGURE4)) + "|"]
+    for run_dir in runs:
+        _, ev = common.read_curves(run_dir, tuple(FIGURE4))
+        cells = [f"{_pm(ev[c][:, -1], 2)} | {_pm(ev[c][:, 1:].mean(1), 2)}" for c in FIGURE4]
+        lines.append(f"| {run_dir.name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 TABLE_HEAD = ("| method | team return, last tenth (pi_T) | team return, mean over the run | "
@@ -128,6 +167,9 @@ def tables(folder: Path) -> int:
         print(f"## {cmp_dir.name}: {team.shape[0]} seeds, {steps} env steps{mixed}, "
               f"last tenth = {int(last.sum())} evaluations\n\n{TABLE_HEAD}")
         print("\n".join(lines) + "\n")
+        if all(_has_counts(r) for r in runs):
+            print(f"### {cmp_dir.name}: figure 4, counts per game (pi_T)\n\n"
+                  f"{_figure4_table(runs)}\n")
         n += 1
     if not n:
         print(f"error: no result folders under {folder}", file=sys.stderr)

@@ -314,3 +314,28 @@ def test_bootstrap_band_stays_within_the_data(y):
     low, high = common.bootstrap_band(y)
     assert np.all(low >= y.min(0) - 1e-9) and np.all(high <= y.max(0) + 1e-9)
     assert np.all(low <= high + 1e-9)
+
+
+def test_football_folders_get_the_figure4_table_and_panel(tmp_path, capsys):
+    """Runs that logged the per-game counts get figure 4: the final evaluation and the mean
+    over the evaluations after the first, by hand: goals 2e + s over evaluations 0..2."""
+    run = tmp_path / "football" / "irat"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"config": {"scenario": "football",
+                                                            "action": "discrete"}}))
+    rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": 5 * (2 * e + s),
+             "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0,
+             "eval/goals": 2 * e + s, "eval/tackles": 1.0, "eval/passes": e, "eval/shots": 3.0}
+            for s in (0, 1) for e in range(3)]
+    common.write_csv(run / "metrics.csv", rows)
+    assert reproduce.main(["--tables", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "figure 4, counts per game" in out
+    row = [line for line in out.splitlines() if line.startswith("| irat")][-1]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    # goals: final 4 and 5 -> 4.5 +- 12.706 * 0.7071 / sqrt(2) = 6.35; run mean (2+4)/2 = 3,
+    # (3+5)/2 = 4 -> 3.5 +- 6.35; passes: final 2, run mean 1.5, no spread
+    assert cells[:3] == ["irat", "4.50 ± 6.35", "3.50 ± 6.35"]
+    assert cells[5:7] == ["2.00 ± 0.00", "1.50 ± 0.00"]
+    assert reproduce.main(["--figures", str(tmp_path)]) == 0
+    assert (tmp_path / "football" / "curves-figure4.png").stat().st_size > 0
