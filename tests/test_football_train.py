@@ -58,7 +58,7 @@ def test_groups_network_needs_an_env_with_groups():
 
 
 def test_football_trains_and_the_evaluation_counts_goals_per_game():
-    config = preset("football", method="irat", n_envs=2, rollout_len=16, chunk_len=8,
+    config = preset("football", method="ir", n_envs=2, rollout_len=16, chunk_len=8,
                     n_minibatches=2, epochs=1, eval_every=1, total_steps=2 * 32,
                     eval_envs=2, eval_steps=400)
     _, m = jax.jit(make_train(config).train)(jax.random.key(3))
