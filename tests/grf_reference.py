@@ -15,7 +15,8 @@ on the first step the ball's x is < 0 (:class:`BackcourtEnd`).
 
 Policies: ``"random"`` = uniform over the 19 actions per player and step (numpy generator seeded
 with ``seed``); ``"scripted"`` = :func:`scripted_actions` (everyone sprints right, the carrier
-shoots once his x > 0.75). ``random.seed(seed)`` is called first: GRF draws each episode's engine
+shoots once his x > 0.75); ``"passing"`` = :func:`passing_actions` (the carrier short-passes,
+the others run right). ``random.seed(seed)`` is called first: GRF draws each episode's engine
 seed and the scenario draws its layout from Python's global ``random``, so a seed fixes the run.
 
 Records (:func:`rollout`): a dict of numpy arrays, one row per observation, all episodes
@@ -47,7 +48,7 @@ MAX_STEPS = 3000
 DEFAULT_GRF_PYTHON = "/work/grf-venv/bin/python"
 END_TIME, END_GOAL, END_BACKCOURT = 0, 1, 2
 # GRF's default action ids used here.
-RIGHT, SHOT, SPRINT = 5, 12, 13
+RIGHT, SHORT_PASS, SHOT, SPRINT = 5, 11, 12, 13
 STICKY_SPRINT = 8  # index of sprint in obs["sticky_actions"]
 
 
@@ -110,7 +111,17 @@ def scripted_actions(obs, rng=None) -> np.ndarray:
     return acts
 
 
-POLICIES = {"random": random_actions, "scripted": scripted_actions}
+def passing_actions(obs, rng=None) -> np.ndarray:
+    """The carrier presses short pass (11) every step; everyone else runs right (5), so that
+    GRF lets him take a ball (an idle player never does)."""
+    acts = np.full(len(obs), RIGHT)
+    for i, o in enumerate(obs):
+        if o["ball_owned_team"] == 0 and o["ball_owned_player"] == o["active"]:
+            acts[i] = SHORT_PASS
+    return acts
+
+
+POLICIES = {"random": random_actions, "scripted": scripted_actions, "passing": passing_actions}
 
 
 def _row(obs, t, episode, actions):

@@ -122,3 +122,45 @@ def test_where_the_good_shot_reward_fires():
     assert abs(ours["good_shot_share"] - real["good_shot_share"]) < 0.25, (ours, real)
     o, r = jax_stats("random")["out_share"], grf_stats("random")["out_share"]
     assert r > 0 and 1 / 3 < o / r < 3, (o, r)
+
+
+def _completed_share(sequences) -> float:
+    """Of the changes of the ball's owner away from a left player (unowned steps skipped),
+    the share that went to another left player."""
+    ok = lost = 0
+    for team, player in sequences:
+        t, pl = team[team >= 0], player[team >= 0]
+        moved = (t[:-1] == 0) & ((t[1:] != t[:-1]) | (pl[1:] != pl[:-1]))
+        ok += int(np.sum(moved & (t[1:] == 0)))
+        lost += int(np.sum(moved & (t[1:] != 0)))
+    return ok / max(ok + lost, 1)
+
+
+def test_pass_completion_under_a_passing_policy():
+    """The carrier short-passes at once, the others run right: the share of possession
+    changes that stay with the left team (measured: 0.57 here, 0.40 in GRF over 40
+    episodes) agrees within 0.25."""
+    rec = grf.collect("passing", n_episodes=40, seed=2)
+    real = _completed_share([(rec["ball_owned_team"][rec["episode"] == e],
+                              rec["ball_owned_player"][rec["episode"] == e])
+                             for e in np.unique(rec["episode"])])
+    auto = envs.AutoReset(ENV)
+
+    def game(key):
+        _, s = ENV.reset(key, PARAMS)
+
+        def body(s, k):
+            mine = (s.owner == jnp.arange(1, 5)) & ENV.action_mask(s)[:, 11]
+            _, s2, _, d, _ = auto.step(k, s, jnp.where(mine, 11, 5), PARAMS)
+            return s2, (s.owner, d.episode_over)
+
+        return jax.lax.scan(body, s, jax.random.split(key, 3000))[1]
+
+    owner, over = (np.asarray(x) for x in jax.jit(jax.vmap(game))(
+        jax.random.split(jax.random.key(0), 8)))
+    sequences = []
+    for g in range(8):
+        for o in np.split(owner[g], np.flatnonzero(over[g])[:-1] + 1):
+            sequences.append((np.where(o < 0, -1, o // 5), np.where(o < 0, -1, o % 5)))
+    ours = _completed_share(sequences)
+    assert real > 0 and abs(ours - real) < 0.25, (ours, real)
