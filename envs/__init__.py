@@ -27,10 +27,6 @@ REGISTRY: dict[str, type[MultiAgentEnv]] = {
 }
 
 
-def register(name: str, cls: type[MultiAgentEnv]) -> None:
-    REGISTRY[name] = cls
-
-
 def names() -> list[str]:
     return sorted(REGISTRY)
 
@@ -68,5 +64,4 @@ __all__ = [
     "default_action",
     "make",
     "names",
-    "register",
 ]

@@ -256,10 +256,6 @@ class TrainConfig:
     def method_spec(self) -> Method:
         return get_method(self.method)
 
-    @property
-    def transfer_update(self) -> int:
-        return int(round(self.transfer_switch * self.n_updates))
-
     def schedule_length(self, name: str) -> int:
         n = getattr(self, f"{name}_updates")
         if self.scale_schedules:

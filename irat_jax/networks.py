@@ -148,26 +148,6 @@ class GRU(nn.Module):
         return gru_scan(w_h, b_h, xs, start, h0, h_reset)
 
 
-def gru_reference(w_h, b_h, xi, start, h0, h_reset=None):
-    """The plain recurrence on ``xi [T, B, 3H]`` (one fused ``[H, 3H]`` matmul, JAX's own
-    gradient, resets through ``stop_gradient``): what :func:`gru_scan` must equal."""
-    H = w_h.shape[0]
-    if h_reset is None:
-        h_reset = jnp.zeros(start.shape + (H,), h0.dtype)
-
-    def step(h, inputs):
-        xt, st, hr = inputs
-        h = jnp.where(st[:, None], jax.lax.stop_gradient(hr), h)
-        hh = h @ w_h + b_h
-        rz = _sigmoid(xt[:, : 2 * H] + hh[:, : 2 * H])
-        r, z = rz[:, :H], rz[:, H:]
-        n = jnp.tanh(xt[:, 2 * H :] + r * hh[:, 2 * H :])
-        h = (1.0 - z) * n + z * h
-        return h, h
-
-    return jax.lax.scan(step, h0, (xi, start, h_reset))
-
-
 class Trunk(nn.Module):
     hidden: int
     activation: str

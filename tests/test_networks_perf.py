@@ -9,6 +9,28 @@ import pytest
 from irat_jax import make_train, preset
 from irat_jax import networks as nets
 
+
+def gru_reference(w_h, b_h, xi, start, h0, h_reset=None):
+    """The plain GRU recurrence on ``xi [T, B, 3H]``, written apart from the module: one
+    fused ``[H, 3H]`` matmul, JAX's own gradient, resets through ``stop_gradient``. What
+    ``nets.gru_scan`` and its custom VJP must equal."""
+    H = w_h.shape[0]
+    if h_reset is None:
+        h_reset = jnp.zeros(start.shape + (H,), h0.dtype)
+
+    def step(h, inputs):
+        xt, st, hr = inputs
+        h = jnp.where(st[:, None], jax.lax.stop_gradient(hr), h)
+        hh = h @ w_h + b_h
+        rz = nets._sigmoid(xt[:, : 2 * H] + hh[:, : 2 * H])
+        r, z = rz[:, :H], rz[:, H:]
+        n = jnp.tanh(xt[:, 2 * H :] + r * hh[:, 2 * H :])
+        h = (1.0 - z) * n + z * h
+        return h, h
+
+    return jax.lax.scan(step, h0, (xi, start, h_reset))
+
+
 T, B, H = 7, 5, 8
 
 
@@ -43,7 +65,7 @@ def test_gru_custom_vjp_matches_autodiff(seed, reset_rate, jit):
     d = _inputs(seed, reset_rate)
     args = (d["w_h"], d["b_h"], d["xi"], d["h0"])
     grad = lambda f: jax.grad(f, argnums=(0, 1, 2, 3))
-    g_ref = grad(_loss(nets.gru_reference, d))
+    g_ref = grad(_loss(gru_reference, d))
     g_new = grad(_loss(_custom, d))
     if jit:
         g_ref, g_new = jax.jit(g_ref), jax.jit(g_new)
@@ -53,7 +75,7 @@ def test_gru_custom_vjp_matches_autodiff(seed, reset_rate, jit):
 
 def test_gru_forward_matches_reference():
     d = _inputs(3)
-    h_ref, y_ref = nets.gru_reference(d["w_h"], d["b_h"], d["xi"], d["start"], d["h0"])
+    h_ref, y_ref = gru_reference(d["w_h"], d["b_h"], d["xi"], d["start"], d["h0"])
     h_new, y_new = _custom(d["w_h"], d["b_h"], d["xi"], d["start"], d["h0"])
     np.testing.assert_allclose(y_new, y_ref, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(h_new, h_ref, rtol=1e-5, atol=1e-6)
@@ -72,7 +94,7 @@ def test_gru_custom_vjp_under_vmap():
 
         return jax.grad(f, argnums=(0, 1, 2, 3))(*(stack(k) for k in ("w_h", "b_h", "xi", "h0")))
 
-    for a, b in zip(total(nets.gru_reference), total(_custom), strict=True):
+    for a, b in zip(total(gru_reference), total(_custom), strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
 
 
@@ -87,7 +109,7 @@ def test_gru_module_matches_reference():
 
     def ref(p):
         q = p["params"]
-        h, y = nets.gru_reference(q["w_h"], q["b_h"], x @ q["w_i"] + q["b_i"], d["start"], d["h0"])
+        h, y = gru_reference(q["w_h"], q["b_h"], x @ q["w_i"] + q["b_i"], d["start"], d["h0"])
         return jnp.sum(y * d["w_y"]) + jnp.sum(h**2)
 
     def new(p):
@@ -149,9 +171,9 @@ def test_gru_restarts_from_given_states():
     start = jnp.zeros((T, B), bool).at[3].set(True)
     _, y = _custom(d["w_h"], d["b_h"], d["xi"], start, d["h0"], h_reset)
     no_reset = jnp.zeros((T - 3, B), bool)
-    _, y_tail = nets.gru_reference(d["w_h"], d["b_h"], d["xi"][3:], no_reset, h_reset[3])
+    _, y_tail = gru_reference(d["w_h"], d["b_h"], d["xi"][3:], no_reset, h_reset[3])
     np.testing.assert_allclose(y[3:], y_tail, rtol=1e-5, atol=1e-6)
-    _, y_head = nets.gru_reference(d["w_h"], d["b_h"], d["xi"][:3], start[:3], d["h0"])
+    _, y_head = gru_reference(d["w_h"], d["b_h"], d["xi"][:3], start[:3], d["h0"])
     np.testing.assert_allclose(y[:3], y_head, rtol=1e-5, atol=1e-6)
 
     d = _inputs(7, 0.3)
@@ -163,5 +185,5 @@ def test_gru_restarts_from_given_states():
             return jnp.sum(y * d["w_y"]) + jnp.sum(jnp.tanh(h) * d["w_last"])
         return jax.jit(jax.grad(f, argnums=(0, 1, 2, 3)))
 
-    for a, b in zip(loss(nets.gru_reference)(*args), loss(_custom)(*args), strict=True):
+    for a, b in zip(loss(gru_reference)(*args), loss(_custom)(*args), strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
