@@ -57,6 +57,7 @@ def test_groups_network_needs_an_env_with_groups():
         preset("football", network="mlp")
 
 
+@pytest.mark.slow  # about 30 s to compile; keeps the default suite near 10 minutes
 def test_football_trains_and_the_evaluation_counts_goals_per_game():
     config = preset("football", method="ir", n_envs=2, rollout_len=16, chunk_len=8,
                     n_minibatches=2, epochs=1, eval_every=1, total_steps=2 * 32,
