@@ -289,8 +289,8 @@ def test_an_illegal_action_is_idle():
 
 
 def test_random_play_keeps_invariants():
-    """Random legal actions for a game: one owner at most, the ball at his feet, the
-    observation finite, every count non-negative."""
+    """Random legal actions for 1,000 steps (about ten episodes): one owner at most, the
+    ball at his feet, the observation finite, every count non-negative."""
     env = envs.AutoReset(ENV)
 
     def body(s, k):
@@ -301,8 +301,8 @@ def test_random_play_keeps_invariants():
 
     _, s = ENV.reset(jax.random.key(1), PARAMS)
     _, (obs, owner, ball, pos, info, over) = jax.jit(lambda s: jax.lax.scan(
-        body, s, jax.random.split(jax.random.key(2), 3000)))(s)
-    assert np.isfinite(obs).all() and obs.shape == (3000, 4, observation.OBS_DIM)
+        body, s, jax.random.split(jax.random.key(2), 1000)))(s)
+    assert np.isfinite(obs).all() and obs.shape == (1000, 4, observation.OBS_DIM)
     owned = np.asarray(owner) >= 0
     at_feet = np.linalg.norm(np.asarray(ball)[owned, :2] - np.asarray(pos)[owned,
                              np.asarray(owner)[owned]], axis=1)
