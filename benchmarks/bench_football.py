@@ -22,7 +22,6 @@ import argparse
 import platform
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -31,6 +30,7 @@ import jax.numpy as jnp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import envs  # noqa: E402
+from benchmarks.timing import compile_and_time  # noqa: E402
 from envs.core import split, uniform  # noqa: E402
 
 
@@ -80,15 +80,8 @@ def main(argv=None):
           f"run, median of {args.repeats} after a compile run; random legal actions")
     print(f"{'batch':>6} {'compile s':>9} {'run s':>8} {'env-steps/s':>12} {'min..max':>20}")
     for batch in batches:
-        run = rollout_fn(env, params, batch, args.steps)
-        t0 = time.perf_counter()
-        jax.block_until_ready(run(jax.random.key(0)))
-        compile_s = time.perf_counter() - t0
-        times = []
-        for r in range(args.repeats):
-            t0 = time.perf_counter()
-            jax.block_until_ready(run(jax.random.key(r + 1)))
-            times.append(time.perf_counter() - t0)
+        compile_s, times = compile_and_time(rollout_fn(env, params, batch, args.steps),
+                                            args.repeats)
         t = statistics.median(times)
         rates = sorted(batch * args.steps / x for x in times)
         print(f"{batch:6d} {compile_s:9.1f} {t:8.3f} {batch * args.steps / t:12,.0f} "

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -26,6 +25,7 @@ import jax.numpy as jnp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import envs  # noqa: E402
+from benchmarks.timing import compile_and_time  # noqa: E402
 
 
 def rollout_fn(env, params, batch: int, steps: int):
@@ -63,15 +63,8 @@ def main(argv=None):
     for name in args.maps.split(","):
         env, params = envs.make(name)
         for batch in [int(b) for b in args.batches.split(",")]:
-            run = rollout_fn(env, params, batch, args.steps)
-            t0 = time.perf_counter()
-            jax.block_until_ready(run(jax.random.key(0)))
-            compile_s = time.perf_counter() - t0
-            times = []
-            for r in range(args.repeats):
-                t0 = time.perf_counter()
-                jax.block_until_ready(run(jax.random.key(r + 1)))
-                times.append(time.perf_counter() - t0)
+            compile_s, times = compile_and_time(rollout_fn(env, params, batch, args.steps),
+                                                args.repeats)
             t = statistics.median(times)
             print(f"{name:>16} {batch:6d} {compile_s:9.1f} {t:7.2f} "
                   f"{batch * args.steps / t:12,.0f}", flush=True)

@@ -91,7 +91,8 @@ FIGURE4 = {"eval/goals": "goals per game", "eval/tackles": "tackles per game",
 
 
 def _has_counts(run_dir: Path) -> bool:
-    header = (run_dir / "metrics.csv").open().readline().strip().split(",")
+    with (run_dir / "metrics.csv").open() as f:
+        header = f.readline().strip().split(",")
     return all(c in header for c in FIGURE4)
 
 

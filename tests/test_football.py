@@ -18,7 +18,6 @@ from envs.football.env import (
     SLIDING,
     SPRINT,
     THROW_IN,
-    offside_flags,
 )
 from envs.football.physics import GRF_SCALE, to_grf
 
@@ -48,7 +47,7 @@ def place(left=None, right=None, owner=1, ball=None, vel=None, ball_vel=None, **
                   last_team=jnp.int32(0 if owner < 5 else 1), ball=ball,
                   vel=jnp.zeros((10, 2)) if vel is None else jnp.asarray(vel) * GRF_SCALE,
                   ball_vel=jnp.zeros(3) if ball_vel is None else metres3(ball_vel))
-    return s.replace(offside=offside_flags(s.pos, s.ball), **fields)
+    return s.replace(**fields)
 
 
 KICK = PARAMS.kick_delay + 1  # steps for a kick to leave the foot (the wind-up) and one more

@@ -233,7 +233,6 @@ class FootballState:
     pending_timer: jax.Array  # steps until the ball leaves
     pass_from: jax.Array  # player whose pass is travelling, -1 if none
     pass_offside: jax.Array  # [10] offside when that pass was played
-    offside: jax.Array  # [10] in an offside position now
     direction: jax.Array  # [4] the controlled players' sticky direction (0 = none, 1-8)
     sprint: jax.Array  # [4] bool
     dribble: jax.Array  # [4] bool
@@ -241,6 +240,11 @@ class FootballState:
     bot_dir: jax.Array  # [10, 2] the scripted players' current movement direction
     game_mode: jax.Array
     step: jax.Array
+
+    @property
+    def offside(self) -> jax.Array:
+        """``[10]`` in an offside position now (derived from the positions and the ball)."""
+        return offside_flags(self.pos, self.ball)
 
 
 def team_of(player):
@@ -310,7 +314,7 @@ class Football(MultiAgentEnv):
             owner=owner, last_touch=owner, last_team=jnp.int32(0), kick_timer=jnp.int32(0),
             pending=jnp.int32(0), pending_timer=jnp.int32(0),
             pass_from=jnp.int32(-1), pass_offside=jnp.zeros(N_PLAYERS, bool),
-            offside=offside_flags(pos, ball), direction=jnp.zeros(N_AGENTS, jnp.int32),
+            direction=jnp.zeros(N_AGENTS, jnp.int32),
             sprint=jnp.zeros(N_AGENTS, bool), dribble=jnp.zeros(N_AGENTS, bool),
             history=jnp.zeros((N_AGENTS, 4), jnp.int32), bot_dir=jnp.zeros((N_PLAYERS, 2)),
             game_mode=jnp.int32(NORMAL), step=jnp.int32(0))
@@ -531,7 +535,7 @@ class Football(MultiAgentEnv):
             ball_vel=ball_vel, owner=owner, last_touch=last_touch, last_team=last_team,
             kick_timer=jnp.where(gained, 0, kick_timer), pending=pending,
             pending_timer=timer, pass_from=pass_from, pass_offside=pass_offside,
-            offside=offside, direction=direction, sprint=sprint,
+            direction=direction, sprint=sprint,
             dribble=dribble & (owner == agents), history=history, bot_dir=bot_dir,
             game_mode=game_mode, step=step)
         terminated = goal_scored | backcourt
