@@ -12,8 +12,8 @@ run is reported.
     python benchmarks/bench_football.py --batches 1,1024
     python benchmarks/bench_football.py --batches 1024,4096 --steps 200 --repeats 5
 
-GRF's own engine runs a few hundred steps per second per process (the issue measured about
-290 for 5_vs_5 with 4 controlled players on this CPU).
+GRF's own engine runs a few hundred steps per second per process (about
+290 for 5_vs_5 with 4 controlled players, measured on this 2-core VM).
 """
 
 from __future__ import annotations

@@ -148,7 +148,7 @@ def main(argv=None):
     run1 = lambda s, h: trainer.run(s, h, 1)[0]
     one_dev = jax.devices()[:1]
     hyper1 = jax.tree.map(lambda x: jax.numpy.full((1,), x), hyper)
-    init1, _ = over_runs(lambda k, h: trainer.init(k, h), one_dev, "vmap")
+    init1, _ = over_runs(lambda k, h: trainer.init(k), one_dev, "vmap")
 
     block1, _ = over_runs(run1, one_dev, "vmap")
     state1 = init1(jax.random.split(jax.random.key(0), 1), hyper1)
@@ -158,7 +158,7 @@ def main(argv=None):
     for n in [int(s) for s in args.seeds.split(",")]:
         devices = usable_devices(n)
         layout = resolve_layout(args.layout, devices)
-        init, sh = over_runs(lambda k, h: trainer.init(k, h), devices, layout)
+        init, sh = over_runs(lambda k, h: trainer.init(k), devices, layout)
         block, _ = over_runs(run1, devices, layout)
         hyper_n = jax.device_put(jax.tree.map(lambda x, n=n: jax.numpy.full((n,), x), hyper), sh)
         state = init(jax.device_put(jax.random.split(jax.random.key(0), n), sh), hyper_n)

@@ -10,7 +10,8 @@ changed, vmapped or swept without building a new object or recompiling for every
 
 * ``obs`` is ``[n_agents, obs_dim]``; agents are an array axis throughout.
 * ``actions`` is ``[n_agents, 2]`` floats (continuous force) or ``[n_agents]`` ints in
-  ``0..4`` (discrete: no-op, +x, -x, +y, -y).
+  ``0..4`` (discrete: no-op, +x, -x, +y, -y). A jitted step cannot raise, so an integer
+  outside ``0..4`` acts as the no-op, never as another move.
 * ``rewards`` is :class:`Rewards`: the paper's reward vector ``(r^1..r^N, r_hat)``, i.e. a
   per-agent ``individual`` array ``[n_agents]`` and a scalar ``team`` reward.
 * ``done`` is :class:`Done`: ``terminated`` (the task ended) and ``truncated`` (a time limit
@@ -161,10 +162,12 @@ def discrete_to_force(actions: jax.Array) -> jax.Array:
     """Map discrete actions ``0..4`` to unit 2-D controls, as the reference's one-hot encoding.
 
     The reference computes ``u_x = a[1] - a[2]`` and ``u_y = a[3] - a[4]`` from the one-hot
-    vector, so 0 = no-op, 1 = +x, 2 = -x, 3 = +y, 4 = -y.
+    vector, so 0 = no-op, 1 = +x, 2 = -x, 3 = +y, 4 = -y. Any other integer is the no-op
+    (JAX would otherwise clamp 7 to 4 and wrap -1 to 4).
     """
     table = jnp.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-    return table[actions]
+    inside = (actions >= 0) & (actions < table.shape[0])
+    return jnp.where(inside[..., None], table[jnp.where(inside, actions, 0)], 0.0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,29 +16,13 @@ import sys
 import time
 from pathlib import Path
 
-from experiments import common
-from irat_jax.config import ABLATIONS, BASELINES, METHODS
-
-GROUPS = {"all": tuple(METHODS), "baselines": BASELINES, "ablations": ABLATIONS}
-
-
-def parse_methods(text: str) -> list[str]:
-    if text in GROUPS:
-        return list(GROUPS[text])
-    methods = [m.strip() for m in text.split(",") if m.strip()]
-    for m in methods:
-        if m not in METHODS:
-            raise common.UsageError(f"unknown method {m!r}; valid methods: "
-                                    f"{', '.join(METHODS)} or a group: {', '.join(GROUPS)}")
-    if not methods:
-        raise common.UsageError("--methods is empty")
-    return methods
+from experiments import checkpoints, cli, loop, plots, runfolder
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.compare", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    common.add_common_args(ap)
+    cli.add_common_args(ap)
     ap.add_argument("--methods", default="baselines",
                     help="comma-separated methods, or all | baselines | ablations "
                          "(default: %(default)s)")
@@ -57,21 +41,21 @@ def main(argv=None) -> int:
                          "folder keeps its last good checkpoint")
     args = ap.parse_args(argv)
     try:
-        common.check_seeds(args.seeds, args.checkpoint_every)
-        methods = parse_methods(args.methods)
-        sets = common.parse_sets(args.set)
-        configs = {m: common.build_config(args.scenario, m, args.action, args.steps,
+        cli.check_seeds(args.seeds, args.checkpoint_every)
+        methods = cli.parse_methods(args.methods)
+        sets = cli.parse_sets(args.set)
+        configs = {m: cli.build_config(args.scenario, m, args.action, args.steps,
                                           args.eval_every, args.variant, sets)
                    for m in methods}
         args.action = next(iter(configs.values())).action
         out = Path(args.out) if args.out else Path("runs") / (
             f"compare-{args.scenario}-{args.action}-{time.strftime('%Y%m%d-%H%M%S')}")
         if args.cont and args.fuse:
-            raise common.UsageError("--continue resumes one method at a time; drop --fuse")
+            raise cli.UsageError("--continue resumes one method at a time; drop --fuse")
         if not args.cont:
-            common.prepare_out(out, args.overwrite)
+            runfolder.prepare_out(out, args.overwrite)
         out.mkdir(parents=True, exist_ok=True)
-    except common.UsageError as e:
+    except cli.UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     echo = (lambda *a: None) if args.quiet else print
@@ -90,30 +74,30 @@ def main(argv=None) -> int:
                 echo(f"== {m}: complete, kept")
                 summaries[m] = json.loads(done.read_text())
                 continue
-            resume = common.latest_checkpoint(out / m) is not None
+            resume = checkpoints.latest_checkpoint(out / m) is not None
             if not resume and (out / m).exists():
                 shutil.rmtree(out / m)  # started, but nothing to resume from
         echo(f"== {', '.join(group)}")
         for m in group:
             (out / m).mkdir(exist_ok=resume)
         try:
-            summaries.update(common.run_group(
+            summaries.update(loop.run_group(
                 {m: configs[m] for m in group}, args.seeds, args.seed,
                 {m: out / m for m in group}, resume=resume, quiet=args.quiet,
                 checkpoint_every=args.checkpoint_every, echo=echo))
-        except common.NonFiniteError as e:
+        except loop.NonFiniteError as e:
             print(f"error: {', '.join(group)}: {e}", file=sys.stderr)
             return 1
     for m in configs:
         run_dir, summary = out / m, summaries[m]
-        x, ev = common.read_curves(run_dir)
+        x, ev = runfolder.read_curves(run_dir)
         curves[m] = (x, ev["eval/team_return"], ev["eval/exp_individual_reward"])
         t = summary["metrics"]["eval/team_return"]
         i = summary["metrics"]["eval/exp_individual_reward"]
         lines.append(f"| {m} | {t['final_mean']:.3f} +- {t['final_ci95']:.3f} | "
                      f"{i['final_mean']:.3f} +- {i['final_ci95']:.3f} |")
-    common.plot_curves(out / "curves.png", curves, f"{args.scenario} ({args.action})")
-    common.atomic_write(out / "summary.md", "\n".join(
+    plots.plot_curves(out / "curves.png", curves, f"{args.scenario} ({args.action})")
+    runfolder.atomic_write(out / "summary.md", "\n".join(
         [f"# {args.scenario} ({args.action}), {args.seeds} seeds, {args.steps} steps", ""]
         + lines) + "\n")
     echo(f"results in {out}")

@@ -12,7 +12,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from experiments import common
+from experiments import checkpoints, cli, runfolder
 from irat_jax import make_train
 from irat_jax import networks as nets
 
@@ -49,15 +49,15 @@ def main(argv=None) -> int:
     run_dir = Path(args.run_dir)
     try:
         if not (run_dir / "config.json").exists():
-            raise common.UsageError(f"{str(run_dir)!r} is not a run folder (no config.json)")
-        ckpt = common.latest_checkpoint(run_dir)
+            raise cli.UsageError(f"{str(run_dir)!r} is not a run folder (no config.json)")
+        ckpt = checkpoints.latest_checkpoint(run_dir)
         if ckpt is None:
-            raise common.UsageError(f"{str(run_dir)!r} has no checkpoint to render")
-        config, seeds = common.load_run_config(run_dir)
+            raise cli.UsageError(f"{str(run_dir)!r} has no checkpoint to render")
+        config, seeds = runfolder.load_run_config(run_dir)
         n_seeds = len(seeds)
         if not 0 <= args.seed_index < n_seeds:
-            raise common.UsageError(f"--seed-index {args.seed_index} out of range 0..{n_seeds - 1}")
-    except common.UsageError as e:
+            raise cli.UsageError(f"--seed-index {args.seed_index} out of range 0..{n_seeds - 1}")
+    except cli.UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     import envs.render
@@ -68,11 +68,11 @@ def main(argv=None) -> int:
     n_done = int(ckpt.name.split("_")[1])
     block = jax.vmap(lambda s: trainer.run(s, config.hyper(), 1))
     t_shape = jax.eval_shape(block, template)[1][0]
-    evals_t = {k: jnp.zeros((n_seeds, n_done + 1)) for k in common.EVAL_COLUMNS}
+    evals_t = {k: jnp.zeros((n_seeds, n_done + 1)) for k in runfolder.EVAL_COLUMNS}
     evals_t.update({k: jnp.zeros((n_seeds, n_done + 1)) for k in (
         "eval/individual_reward", "eval/individual_reward_individual_policy")})
     train_t = {k: jnp.zeros((n_seeds, n_done * config.eval_every)) for k in t_shape}
-    state, _, _, _ = common.load_checkpoint(ckpt, template, evals_t, train_t)
+    state, _, _, _ = checkpoints.load_checkpoint(ckpt, template, evals_t, train_t)
     actors = jax.tree.map(lambda x: x[args.seed_index, trainer.team_actor], state.params.actors)
     steps = args.steps or max(config.eval_steps, 25)
     states, over = jax.jit(episode_states, static_argnums=(0, 3))(

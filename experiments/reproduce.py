@@ -27,7 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from experiments import common, compare
+from experiments import compare, plots, runfolder, stats
 from irat_jax import ABLATIONS, BASELINES
 from irat_jax.config import VARIANTS
 
@@ -66,18 +66,18 @@ def redraw(folder: Path, smooth: int = 1) -> int:
     for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
         curves = {}
         for run_dir in _run_dirs(cmp_dir):
-            x, ev = common.read_curves(run_dir)
+            x, ev = runfolder.read_curves(run_dir)
             curves[run_dir.name] = (x, ev["eval/team_return"], ev["eval/exp_individual_reward"])
         if curves:
             cfg = json.loads((next(iter(sorted(cmp_dir.glob("*/config.json"))))).read_text())
             c = cfg["config"]
             title = f"{c['scenario']} ({c['action']})"
-            common.plot_curves(cmp_dir / "curves.png", curves, title, smooth)
+            plots.plot_curves(cmp_dir / "curves.png", curves, title, smooth)
             n += 1
             n += _figure4(cmp_dir, title, smooth)
             for panel, methods in ABLATION_PANELS.items():
                 if all(m in curves for m in methods):
-                    common.plot_curves(cmp_dir / f"curves-{panel}.png",
+                    plots.plot_curves(cmp_dir / f"curves-{panel}.png",
                                        {m: curves[m] for m in methods}, f"{title}: {panel}",
                                        smooth)
                     n += 1
@@ -104,9 +104,9 @@ def _figure4(cmp_dir: Path, title: str, smooth: int) -> int:
         return 0
     curves = {}
     for run_dir in runs:
-        x, ev = common.read_curves(run_dir, tuple(FIGURE4))
+        x, ev = runfolder.read_curves(run_dir, tuple(FIGURE4))
         curves[run_dir.name] = (x, tuple(ev[c] for c in FIGURE4))
-    common.plot_panels(cmp_dir / "curves-figure4.png", curves, tuple(FIGURE4.values()),
+    plots.plot_panels(cmp_dir / "curves-figure4.png", curves, tuple(FIGURE4.values()),
                        f"{title}: figure 4", smooth)
     return 1
 
@@ -118,7 +118,7 @@ def _figure4_table(runs) -> str:
                                        for v in FIGURE4.values())
     lines = [head + " |", "|---" * (1 + 2 * len(FIGURE4)) + "|"]
     for run_dir in runs:
-        _, ev = common.read_curves(run_dir, tuple(FIGURE4))
+        _, ev = runfolder.read_curves(run_dir, tuple(FIGURE4))
         cells = [f"{_pm(ev[c][:, -1], 2)} | {_pm(ev[c][:, 1:].mean(1), 2)}" for c in FIGURE4]
         lines.append(f"| {run_dir.name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -130,7 +130,7 @@ TABLE_HEAD = ("| method | team return, last tenth (pi_T) | team return, mean ove
 
 
 def _pm(x, digits):
-    m, ci = common.mean_ci(x)
+    m, ci = stats.mean_ci(x)
     return f"{m:.{digits}f} ± {ci:.{digits}f}"
 
 
@@ -152,7 +152,7 @@ def tables(folder: Path) -> int:
             continue
         lines, budgets = [], set()
         for run_dir in runs:
-            x, ev = common.read_curves(run_dir, cols)
+            x, ev = runfolder.read_curves(run_dir, cols)
             budgets.add(int(x[-1]))
             # evaluations after 90% of the run: each one closes a block of training, so at
             # 500k steps with one every 5k these are the 10 that close the last 50k steps

@@ -16,15 +16,16 @@ import sys
 import time
 from pathlib import Path
 
-from experiments import common
+from experiments import cli, loop, runfolder
+from irat_jax.config import METHODS
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.run", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    common.add_common_args(ap)
+    cli.add_common_args(ap)
     ap.add_argument("--method", default="irat",
-                    help=f"one of: {', '.join(common.METHODS)} (default: %(default)s)")
+                    help=f"one of: {', '.join(METHODS)} (default: %(default)s)")
     ap.add_argument("--out", default=None,
                     help="run folder (default: runs/SCENARIO-METHOD-ACTION-TIMESTAMP)")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
@@ -35,20 +36,20 @@ def main(argv=None) -> int:
         if args.resume:
             out = Path(args.resume)
             if not (out / "config.json").exists():
-                raise common.UsageError(f"--resume {args.resume!r}: no config.json there")
-            config, seeds = common.load_run_config(out)
+                raise cli.UsageError(f"--resume {args.resume!r}: no config.json there")
+            config, seeds = runfolder.load_run_config(out)
             n_seeds, base = len(seeds), seeds[0]
         else:
-            common.check_seeds(args.seeds, args.checkpoint_every)
-            config = common.build_config(args.scenario, args.method, args.action, args.steps,
+            cli.check_seeds(args.seeds, args.checkpoint_every)
+            config = cli.build_config(args.scenario, args.method, args.action, args.steps,
                                          args.eval_every, args.variant,
-                                         common.parse_sets(args.set))
+                                         cli.parse_sets(args.set))
             n_seeds, base = args.seeds, args.seed
             out = Path(args.out) if args.out else Path("runs") / (
                 f"{config.scenario}-{config.method}-{config.action}-"
                 f"{time.strftime('%Y%m%d-%H%M%S')}")
-            common.prepare_out(out, args.overwrite)
-    except common.UsageError as e:
+            runfolder.prepare_out(out, args.overwrite)
+    except cli.UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
@@ -57,13 +58,13 @@ def main(argv=None) -> int:
          f"{config.n_updates * config.steps_per_update:,} env steps, {config.n_evals} "
          f"evaluations -> {out}")
     try:
-        summary = common.run(config, n_seeds, base, out, resume=bool(args.resume),
+        summary = loop.run(config, n_seeds, base, out, resume=bool(args.resume),
                              quiet=args.quiet, checkpoint_every=args.checkpoint_every,
                              echo=echo)
-    except common.UsageError as e:
+    except cli.UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except common.NonFiniteError as e:
+    except loop.NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     m = summary["metrics"]["eval/team_return"]

@@ -1,13 +1,14 @@
 """Grid sweeps for notebooks: a whole grid x seeds as one vmapped (and sharded) program.
 
     from experiments.sweep import sweep
-    df = sweep("spread", "irat", grid={"alpha_end": [0.5, 1.0, 2.0]}, seeds=4, steps=100_000)
-    df.groupby(["alpha_end", "env_steps"]).team_return.mean().unstack(0).plot()
+    df = sweep("spread", "irat", grid={"alpha.end": [0.5, 1.0, 2.0]}, seeds=4, steps=100_000)
+    df.groupby(["alpha.end", "env_steps"]).team_return.mean().unstack(0).plot()
 
-Grid keys are the traced scalars of :class:`irat_jax.config.Hyper` (learning rate, clip
-ranges, schedule endpoints, reward weights, ...), which is what lets every point share one
-compiled program. ``"method"`` is also accepted for methods that share a program: the IRAT
-family (irat and its ablations) or the single-critic baselines (ir, tr, rs, transfer).
+Grid keys are the traced fields of :class:`irat_jax.config.TrainConfig` (learning rate, clip
+ranges, reward weights, ...) and the ends of its schedules (``xi.start``, ``alpha.end``, ...),
+which is what lets every point share one compiled program. ``"method"`` is also accepted
+for methods that share a program: the IRAT family (irat and its ablations) or the
+single-critic baselines (ir, tr, rs, transfer).
 """
 
 from __future__ import annotations
@@ -20,8 +21,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from irat_jax import make_train
-from irat_jax.config import FAMILIES, HYPER_FIELDS, preset
+from irat_jax.config import FAMILIES, SCHEDULES, TRACED_FIELDS, preset
 from irat_jax.parallel import train_many
+
+# what a grid may vary: the traced fields, each schedule by its two ends
+SWEEPABLE = tuple(p for name in TRACED_FIELDS
+                  for p in ((f"{name}.start", f"{name}.end") if name in SCHEDULES else (name,)))
 
 
 def _check_grid(grid: dict, method: str):
@@ -32,9 +37,9 @@ def _check_grid(grid: dict, method: str):
             if bad:
                 raise ValueError(f"grid method(s) {bad} do not share a program with "
                                  f"{method!r}; choose among: {', '.join(sorted(family))}")
-        elif name not in HYPER_FIELDS:
+        elif name not in SWEEPABLE:
             raise ValueError(f"{name!r} cannot be swept in one program; sweepable fields: "
-                             f"method, {', '.join(HYPER_FIELDS)}")
+                             f"method, {', '.join(SWEEPABLE)}")
         if len(values) == 0:
             raise ValueError(f"grid[{name!r}] is empty")
 
@@ -66,9 +71,8 @@ def sweep(scenario: str, method: str = "irat", grid: dict | None = None, seeds: 
     for point in points:
         values = dict(zip(names, point, strict=True))
         m = values.pop("method", method)
-        base = preset(scenario, action, m, variant=variant, total_steps=steps,
-                      **overrides).hyper()
-        h = base.replace(**{k: float(v) for k, v in values.items()})
+        h = preset(scenario, action, m, variant=variant, total_steps=steps,
+                   **{**overrides, **values}).hyper()
         for s in range(seeds):
             hypers.append(h)
             keys.append(jax.random.key(base_seed + s))

@@ -1,12 +1,13 @@
 """Configuration: one frozen dataclass, the method registry and the paper's per-scenario presets.
 
-:class:`TrainConfig` holds everything. Its fields split in two:
+:class:`TrainConfig` holds everything, each field declared once. Its fields split in two:
 
 * static fields (sizes, counts, which loss terms are on, schedule lengths) fix the compiled
   program and are hashable;
-* sweepable scalars (learning rate, clip ranges, schedule endpoints, KL coefficients, reward
-  weights) are gathered by :meth:`TrainConfig.hyper` into a :class:`Hyper` pytree that the
-  trainer takes as a traced argument, so a notebook can ``vmap`` over a grid of them.
+* fields declared with :func:`traced` (learning rate, clip ranges, the ends of every
+  :class:`Schedule`, reward weights) are the program's inputs. :meth:`TrainConfig.hyper`
+  gathers them, with the method's switches, into a :class:`Hyper` pytree (generated from those
+  declarations), so a notebook can ``vmap`` over a grid of them.
 
 Each method (IRAT, the baselines and the ablations) is a :class:`Method`: a set of switches
 over the one trainer, never a copy of it. ``METHODS`` maps names to them.
@@ -15,8 +16,11 @@ over the one trainer, never a copy of it. ``METHODS`` maps names to them.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, fields
+import typing
+from dataclasses import dataclass, field, fields
+from typing import Any
 
+import jax.numpy as jnp
 from flax import struct
 
 # --------------------------------------------------------------------------------------
@@ -43,6 +47,9 @@ class Method:
     icp, tcp, ikl, tkl:
         IRAT's four parts: the cooperation-oriented clip of pi_I (eq. 2-4), the PPO clip of
         pi_T (eq. 7), the KL regulariser of pi_I (eq. 5) and of pi_T (eq. 7).
+    local_individual_critic:
+        the individual critic reads each agent's own observation instead of the global state
+        (the authors' Multi-Critic and PCGrad do; IRAT's two critics both read the state).
     """
 
     objective: str
@@ -51,6 +58,7 @@ class Method:
     tcp: bool = True
     ikl: bool = True
     tkl: bool = True
+    local_individual_critic: bool = False
     description: str = ""
 
     @property
@@ -63,6 +71,11 @@ class Method:
         if self.objective == "irat" or self.reward == "multi":
             return ("individual", "team")
         return ("reward",)  # one critic, its reward chosen by ``reward`` (traced, see Hyper)
+
+    @property
+    def critic_local(self) -> tuple[bool, ...]:
+        """Per critic: whether it reads the local observation (else the global state)."""
+        return tuple(self.local_individual_critic and s == "individual" for s in self.critics)
 
 
 def _irat(icp, tcp, ikl, tkl, description):
@@ -78,11 +91,11 @@ METHODS: dict[str, Method] = {
         "ppo", "transfer", description="MAPPO on r_i until the switch update, then on r_hat"
     ),
     "multi_critic": Method(
-        "ppo", "multi", description="one actor, two critics, A = w_I A_I + w_T A_T"
+        "ppo", "multi", local_individual_critic=True,
+        description="one actor, two critics, A = w_I A_I + w_T A_T",
     ),
     "pcgrad": Method(
-        "pcgrad",
-        "multi",
+        "pcgrad", "multi", local_individual_critic=True,
         description="one actor, two PPO objectives, conflicting gradients projected",
     ),
     # Ablations of paper section 5.5 (reference section 3.7).
@@ -107,45 +120,57 @@ def get_method(name: str) -> Method:
 
 
 # --------------------------------------------------------------------------------------
-# Sweepable scalars
+# Declarations: schedules, traced fields
 # --------------------------------------------------------------------------------------
 
 
 @struct.dataclass
-class Hyper:
-    """Scalars the compiled program takes as traced inputs (vmappable for sweeps)."""
+class Schedule:
+    """A coefficient that moves linearly from ``start`` at update 0 to ``end`` at update
+    ``updates``, then stays at ``end``.
 
-    lr: float
-    clip_eps: float  # PPO clip of the behaviour policy (epsilon)
-    value_clip: float
-    zeta_start: float  # team-policy clip (eq. 7)
-    zeta_end: float
-    xi_start: float  # cooperation-oriented clip range (eq. 2)
-    xi_end: float
-    alpha_start: float  # KL coefficient of pi_I (eq. 5)
-    alpha_end: float
-    beta_start: float  # KL coefficient of pi_T (eq. 7)
-    beta_end: float
-    ent_start: float
-    ent_end: float
-    rs_weight: float  # RS: r_i + rs_weight * r_hat
-    mc_weight_individual: float  # Multi-Critic advantage weights
-    mc_weight_team: float
-    # IRAT's four parts as 0/1 switches, set from the method. Traced, so the IRAT ablations
-    # share one compiled program (and can be vmapped side by side).
-    icp: float = 1.0
-    tcp: float = 1.0
-    ikl: float = 1.0
-    tkl: float = 1.0
-    # The single-critic methods' reward as an index into SINGLE_REWARDS, also traced, so IR,
-    # TR, RS and Transfer share one compiled program.
-    reward_kind: float = 0.0
-    transfer_switch: float = 0.5  # fraction of the run after which Transfer uses r_hat
+    The authors' code moves a coefficient by ``(start - end) / updates`` after every update and
+    clamps it at ``end``, so update ``k`` (0-based) uses ``start + (end - start) * min(k /
+    updates, 1)``. ``start`` and ``end`` are pytree leaves (traced: a sweep may vary them in
+    one program); ``updates`` is static (it is part of the compiled program)."""
+
+    start: float
+    end: float
+    updates: int = struct.field(pytree_node=False, default=10_000)
+
+    def at(self, update):
+        frac = jnp.clip(jnp.asarray(update, jnp.float32) / self.updates, 0.0, 1.0)
+        return self.start + (self.end - self.start) * frac
 
 
-SWITCHES = ("icp", "tcp", "ikl", "tkl", "reward_kind", "transfer_switch")
-SINGLE_REWARDS = ("individual", "team", "shaped", "transfer")
-HYPER_FIELDS = tuple(f.name for f in fields(Hyper) if f.name not in SWITCHES)
+SCHEDULE_PARTS = ("start", "end", "updates")
+
+
+def traced(default):
+    """Declare a :class:`TrainConfig` field as *traced*: the compiled program takes it as an
+    input (in :class:`Hyper`), so configs that differ only in traced fields share one program
+    and can run side by side in one ``vmap``. Every other field is static: it fixes the
+    program. A traced :class:`Schedule` has traced ends and a static length."""
+    return field(default=default, metadata={"traced": True})
+
+
+@struct.dataclass
+class RewardChoice:
+    """Which reward the single critic of IR, TR, RS and Transfer learns, as a traced one-hot
+    (so the four share one program): its reward is ``w_I r_i + w_T r_hat`` with
+    ``individual: (1, 0)``, ``team: (0, 1)``, ``shaped: (1, rs_weight)``, ``transfer: (1, 0)``
+    before the switch update and ``(0, 1)`` from it on."""
+
+    individual: float = 0.0
+    team: float = 0.0
+    shaped: float = 0.0
+    transfer: float = 0.0
+
+    @classmethod
+    def of(cls, reward: str) -> RewardChoice:
+        names = [f.name for f in fields(cls)]
+        return cls(**{name: float(name == reward) for name in names})
+
 
 # --------------------------------------------------------------------------------------
 # The configuration
@@ -161,7 +186,10 @@ SIGMA_CLIPS = ("symmetric", "zero_to_xi")
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything one training run needs. Defaults: the paper's continuous Predator-Prey."""
+    """Everything one training run needs. Defaults: the paper's continuous Predator-Prey.
+
+    Fields declared with :func:`traced` enter the compiled program as inputs (see
+    :class:`Hyper`); all others are static and fix it."""
 
     # --- problem ---
     scenario: str = "predator_prey"  # any name of envs.REGISTRY
@@ -196,33 +224,22 @@ class TrainConfig:
     sigma_clip: str = "symmetric"  # eq. 2; "zero_to_xi": the reference's continuous-Attack run
     log_prob_floor: float = -50.0  # the reference clamps the other policy's log-prob
     same_init: bool = True  # pi_T starts as a copy of pi_I (reference policy_use_same_init)
-    # --- schedule lengths, in updates (reference section 3.5) ---
-    xi_updates: int = 10_000
-    alpha_updates: int = 10_000
-    beta_updates: int = 10_000
-    zeta_updates: int = 10_000
-    ent_updates: int = 8_000
-    # Scale every schedule length by n_updates / schedule_reference_updates (for short runs).
+    # Scale every schedule's length by n_updates / schedule_reference_updates (short runs).
     scale_schedules: bool = False
     schedule_reference_updates: int = 10_000
-    transfer_switch: float = 0.5  # fraction of the run after which Transfer uses r_hat
-    # --- sweepable scalars (see Hyper) ---
-    lr: float = 3e-4
-    clip_eps: float = 0.2
-    value_clip: float = 0.2
-    zeta_start: float = 0.2
-    zeta_end: float = 0.2
-    xi_start: float = 3.0
-    xi_end: float = 0.5
-    alpha_start: float = 0.0
-    alpha_end: float = 1.0
-    beta_start: float = 1.0
-    beta_end: float = 0.0
-    ent_start: float = 0.1
-    ent_end: float = 0.01
-    rs_weight: float = 1.0
-    mc_weight_individual: float = 1.0
-    mc_weight_team: float = 1.0
+    # --- traced: the program's inputs ---
+    lr: float = traced(3e-4)
+    clip_eps: float = traced(0.2)  # PPO clip of the behaviour policy (epsilon)
+    value_clip: float = traced(0.2)
+    xi: Schedule = traced(Schedule(3.0, 0.5, 10_000))  # cooperation-oriented clip (eq. 2)
+    alpha: Schedule = traced(Schedule(0.0, 1.0, 10_000))  # KL coefficient of pi_I (eq. 5)
+    beta: Schedule = traced(Schedule(1.0, 0.0, 10_000))  # KL coefficient of pi_T (eq. 7)
+    zeta: Schedule = traced(Schedule(0.2, 0.2, 10_000))  # team-policy clip (eq. 7)
+    ent: Schedule = traced(Schedule(0.1, 0.01, 8_000))  # entropy coefficient
+    rs_weight: float = traced(1.0)  # RS: r_i + rs_weight * r_hat
+    mc_weight_individual: float = traced(1.0)  # Multi-Critic advantage weights
+    mc_weight_team: float = traced(1.0)
+    transfer_switch: float = traced(0.5)  # fraction of the run after which Transfer uses r_hat
 
     def __post_init__(self):
         self.validate()
@@ -256,30 +273,65 @@ class TrainConfig:
     def method_spec(self) -> Method:
         return get_method(self.method)
 
-    def schedule_length(self, name: str) -> int:
-        n = getattr(self, f"{name}_updates")
-        if self.scale_schedules:
-            n = n * self.n_updates / self.schedule_reference_updates
-        return max(int(round(n)), 1)
+    def schedule(self, name: str) -> Schedule:
+        """Schedule ``name`` as the run uses it: its length scaled if ``scale_schedules``."""
+        s = getattr(self, name)
+        if not self.scale_schedules:
+            return s
+        n = s.updates * self.n_updates / self.schedule_reference_updates
+        return s.replace(updates=max(int(round(n)), 1))
 
     def hyper(self) -> Hyper:
-        """The traced scalars of this config (with the method's four switches)."""
+        """The program's inputs: every traced field (schedules at the lengths the run uses)
+        and the method's switches."""
         m = self.method_spec
-        switches = {name: float(getattr(m, name)) for name in SWITCHES[:4]}
-        kind = SINGLE_REWARDS.index(m.reward) if m.reward in SINGLE_REWARDS else 0
-        switches.update(reward_kind=float(kind), transfer_switch=float(self.transfer_switch))
-        return Hyper(**{name: float(getattr(self, name)) for name in HYPER_FIELDS}, **switches)
+        values = {}
+        for name in TRACED_FIELDS:
+            if name in SCHEDULES:
+                s = self.schedule(name)
+                values[name] = s.replace(start=float(s.start), end=float(s.end))
+            else:
+                values[name] = float(getattr(self, name))
+        switches = {name: float(getattr(m, name)) for name in IRAT_PARTS}
+        reward = m.reward if m.reward in fields_of(RewardChoice) else "individual"
+        return Hyper(**values, **switches, reward=RewardChoice.of(reward))
 
-    def program_key(self) -> TrainConfig:
-        """Two configs compile to the same program exactly when their keys are equal: the
-        method becomes its family's first member and the traced scalars are blanked."""
+    def program_key(self) -> tuple:
+        """Hashable; two configs compile to the same program exactly when their keys are
+        equal: every static field (schedules by their lengths) and the method's family."""
         family = next((f for f in FAMILIES if self.method in f), (self.method,))
-        blank = {name: 0.0 for name in HYPER_FIELDS}
-        return dataclasses.replace(self, method=family[0], transfer_switch=0.5, **blank)
+        static = tuple((f.name, getattr(self, f.name)) for f in fields(self)
+                       if not is_traced(f) and f.name != "method")
+        lengths = tuple((name, self.schedule(name).updates) for name in SCHEDULES)
+        return static + lengths + (("family", family[0]),)
 
     def replace(self, **changes) -> TrainConfig:
-        check_fields(changes)
-        return dataclasses.replace(self, **changes)
+        """A copy with ``changes``; a schedule may be given whole or by part, as
+        ``replace(**{"xi.end": 0.3})``."""
+        return with_values(self, changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> TrainConfig:
+        """The inverse of :meth:`to_dict` (a run folder's ``config.json``). Folders written
+        before schedules were values hold ``xi_start``, ``xi_end`` and ``xi_updates``; they
+        are read into the schedule."""
+        values = dict(values)
+        base = cls()
+        for name in SCHEDULES:
+            parts = dict(dataclasses.asdict(getattr(base, name)))
+            if isinstance(values.get(name), dict):
+                parts.update(values[name])
+            for part in SCHEDULE_PARTS:
+                legacy = values.pop(f"{name}_{part}", None)
+                if legacy is not None:
+                    parts[part] = legacy
+            values[name] = Schedule(**parts)
+        values["env_overrides"] = tuple(tuple(x) for x in values.get("env_overrides", ()))
+        check_fields(values)
+        return cls(**values)
 
     # -- validation -----------------------------------------------------------------------
     def validate(self):
@@ -292,11 +344,7 @@ class TrainConfig:
                     f"{name}={value!r} is not valid; choose one of: {', '.join(valid)}"
                 )
 
-        if self.scenario not in envs.REGISTRY:
-            raise ValueError(
-                f"unknown scenario {self.scenario!r}; valid scenarios: {', '.join(envs.names())}"
-            )
-        choice("action", envs.REGISTRY[self.scenario].supported_actions)
+        check_problem(self.scenario, self.action)
         get_method(self.method)
         choice("activation", ACTIVATIONS)
         choice("network", NETWORKS)
@@ -308,13 +356,21 @@ class TrainConfig:
         choice("kl_reduction", KL_REDUCTIONS)
         choice("sigma_clip", SIGMA_CLIPS)
         positive = ("n_envs", "rollout_len", "eval_every", "eval_envs", "eval_steps", "epochs",
-                    "n_minibatches", "hidden", "total_steps")
+                    "n_minibatches", "hidden", "total_steps", "schedule_reference_updates")
         for name in positive:
             if int(getattr(self, name)) <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
-        nonneg = ("lr", "clip_eps", "value_clip", "zeta_start", "zeta_end", "xi_start", "xi_end",
-                  "alpha_start", "alpha_end", "beta_start", "beta_end", "ent_start", "ent_end")
-        for name in nonneg:
+        for name in SCHEDULES:
+            s = getattr(self, name)
+            if not isinstance(s, Schedule):
+                raise ValueError(f"{name} must be a Schedule(start, end, updates), got {s!r}")
+            for part in ("start", "end"):
+                if float(getattr(s, part)) < 0:
+                    raise ValueError(f"{name}.{part} must be >= 0, got {getattr(s, part)!r}")
+            if int(s.updates) <= 0:
+                raise ValueError(f"{name}.updates must be a positive integer, got "
+                                 f"{s.updates!r}")
+        for name in ("lr", "clip_eps", "value_clip"):
             if float(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.gamma <= 1.0 or not 0.0 <= self.gae_lambda <= 1.0:
@@ -336,7 +392,42 @@ class TrainConfig:
             )
 
 
-CONFIG_FIELDS = tuple(f.name for f in fields(TrainConfig))
+def is_traced(f) -> bool:
+    return bool(f.metadata.get("traced"))
+
+
+def fields_of(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls))
+
+
+CONFIG_FIELDS = fields_of(TrainConfig)
+TRACED_FIELDS = tuple(f.name for f in fields(TrainConfig) if is_traced(f))
+SCHEDULES = tuple(f.name for f in fields(TrainConfig) if f.type == "Schedule")
+IRAT_PARTS = ("icp", "tcp", "ikl", "tkl")  # Method's four switches, traced as 0/1
+
+# The program's inputs, generated from the declarations above: TrainConfig's traced fields,
+# IRAT's four parts as 0/1 switches (so the ablations share one program) and the single
+# critic's reward (so IR, TR, RS and Transfer do). A flax pytree: a sweep stacks many.
+Hyper = struct.dataclass(type("Hyper", (), {
+    "__module__": __name__,
+    "__doc__": "The compiled program's inputs: TrainConfig's traced fields, the method's "
+               "switches and its single-critic reward (vmappable for sweeps and seeds).",
+    "__annotations__": {**{name: Any for name in TRACED_FIELDS},
+                        **{name: float for name in IRAT_PARTS}, "reward": RewardChoice},
+}))
+
+
+def check_problem(scenario: str, action: str):
+    """The one check of a scenario name and action type (``ValueError`` naming the choices)."""
+    import envs
+
+    if scenario not in envs.REGISTRY:
+        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: "
+                         f"{', '.join(envs.names())}")
+    valid = envs.REGISTRY[scenario].supported_actions
+    if action not in valid:
+        raise ValueError(f"action={action!r} is not valid for {scenario!r}; choose one of: "
+                         f"{', '.join(valid)}")
 
 
 def check_fields(changes: dict):
@@ -348,43 +439,68 @@ def check_fields(changes: dict):
         )
 
 
+def field_paths() -> tuple[str, ...]:
+    """Every settable name: the fields, with each schedule also by part (``xi.end``)."""
+    return tuple(p for name in CONFIG_FIELDS for p in (
+        [name] + ([f"{name}.{part}" for part in SCHEDULE_PARTS] if name in SCHEDULES else [])))
+
+
+def field_type(path: str) -> type:
+    """The Python type of a settable name (``"lr"`` -> float, ``"xi.updates"`` -> int)."""
+    if path not in field_paths():
+        raise ValueError(f"unknown config field {path!r}; valid fields: "
+                         f"{', '.join(field_paths())}")
+    name, _, part = path.partition(".")
+    hints = typing.get_type_hints(Schedule if part else TrainConfig)
+    return hints[part or name]
+
+
+def with_values(config: TrainConfig, changes: dict) -> TrainConfig:
+    """``config`` with ``changes`` applied; keys are fields or schedule parts (``xi.end``)."""
+    whole, parts = {}, {}
+    for path, value in changes.items():
+        field_type(path)  # names the valid fields if ``path`` is not one
+        name, _, part = path.partition(".")
+        if part:
+            parts.setdefault(name, {})[part] = value
+        else:
+            whole[name] = value
+    for name, ps in parts.items():
+        whole[name] = whole.get(name, getattr(config, name)).replace(**ps)
+    return dataclasses.replace(config, **whole)
+
+
 # --------------------------------------------------------------------------------------
 # Per-scenario presets (paper Table B.2, reference section 5)
 # --------------------------------------------------------------------------------------
 
-_PP = dict(lr=3e-4, ent_start=0.1, ent_end=0.01, ent_updates=8000, xi_start=3.0, xi_end=0.5,
-           xi_updates=10000, alpha_start=0.0, alpha_end=1.0, alpha_updates=10000,
-           beta_start=1.0, beta_end=0.0, beta_updates=10000)
+S = Schedule
+_PP = dict(lr=3e-4, ent=S(0.1, 0.01, 8000), xi=S(3.0, 0.5, 10000), alpha=S(0.0, 1.0, 10000),
+           beta=S(1.0, 0.0, 10000))
 PRESETS: dict[tuple[str, str], dict] = {
     ("predator_prey", "continuous"): _PP,
     ("predator_prey_positive", "continuous"): _PP,
     ("spread", "continuous"): dict(
-        lr=7e-4, ent_start=0.2, ent_end=0.05, ent_updates=9000, xi_start=3.0, xi_end=0.5,
-        xi_updates=10000, alpha_start=0.2, alpha_end=2.0, alpha_updates=10000,
-        beta_start=1.5, beta_end=0.0, beta_updates=8000),
+        lr=7e-4, ent=S(0.2, 0.05, 9000), xi=S(3.0, 0.5, 10000), alpha=S(0.2, 2.0, 10000),
+        beta=S(1.5, 0.0, 8000)),
     ("attack", "continuous"): dict(_PP),
     ("predator_prey", "discrete"): dict(
-        lr=7e-4, ent_start=0.1, ent_end=0.01, ent_updates=8000, xi_start=5.0, xi_end=3.0,
-        xi_updates=10000, alpha_start=0.0, alpha_end=1.5, alpha_updates=10000,
-        beta_start=0.8, beta_end=0.0, beta_updates=10000),
+        lr=7e-4, ent=S(0.1, 0.01, 8000), xi=S(5.0, 3.0, 10000), alpha=S(0.0, 1.5, 10000),
+        beta=S(0.8, 0.0, 10000)),
     ("spread", "discrete"): dict(
-        lr=7e-4, ent_start=0.15, ent_end=0.01, ent_updates=9000, xi_start=3.0, xi_end=0.5,
-        xi_updates=10000, alpha_start=0.2, alpha_end=2.0, alpha_updates=10000,
-        beta_start=1.5, beta_end=0.0, beta_updates=6000),
+        lr=7e-4, ent=S(0.15, 0.01, 9000), xi=S(3.0, 0.5, 10000), alpha=S(0.2, 2.0, 10000),
+        beta=S(1.5, 0.0, 6000)),
     ("attack", "discrete"): dict(
-        lr=7e-4, ent_start=0.3, ent_end=0.1, ent_updates=8000, xi_start=3.0, xi_end=0.5,
-        xi_updates=10000, alpha_start=0.0, alpha_end=1.0, alpha_updates=10000,
-        beta_start=1.0, beta_end=0.0, beta_updates=10000),
+        lr=7e-4, ent=S(0.3, 0.1, 8000), xi=S(3.0, 0.5, 10000), alpha=S(0.0, 1.0, 10000),
+        beta=S(1.0, 0.0, 10000)),
 }
 # Multiwalker (reference section 2, multiwalker_irat.sh): 500-step rollouts, 6M steps = 1500
 # updates; xi *rises* 0.2 -> 0.5; alpha (pi_I's KL) 0 -> 1, beta (pi_T's KL) 1.5 -> 0.5;
 # Transfer switches at update 750 (half the run). Evaluation plays the 500-step limit.
 PRESETS[("multiwalker", "continuous")] = dict(
     total_steps=6_000_000, rollout_len=500, eval_steps=500, eval_every=10,
-    lr=5e-4, ent_start=0.1, ent_end=0.01, ent_updates=1200, xi_start=0.2, xi_end=0.5,
-    xi_updates=1500, alpha_start=0.0, alpha_end=1.0, alpha_updates=1500,
-    beta_start=1.5, beta_end=0.5, beta_updates=1500, zeta_updates=1500,
-    schedule_reference_updates=1500)
+    lr=5e-4, ent=S(0.1, 0.01, 1200), xi=S(0.2, 0.5, 1500), alpha=S(0.0, 1.0, 1500),
+    beta=S(1.5, 0.5, 1500), zeta=S(0.2, 0.2, 1500), schedule_reference_updates=1500)
 # SMAC (appendix C.3, the authors' smac_<map>_irat.sh and the baselines' smac_<map>.sh):
 # 8 rollout threads x 400 steps = 3,200 steps per update; the schedules' "episodes" are
 # updates and span the whole run (1000 updates = 3.2M steps, 1250 = 4.0M). The fork's
@@ -393,18 +509,15 @@ PRESETS[("multiwalker", "continuous")] = dict(
 # Evaluation plays one episode limit. Not reproduced: the 3s_vs_5z script turns the GRU off
 # (its --use_recurrent_policy is a store_false flag) and stacks 4 frames; here the GRU stays.
 _SMAC = dict(n_envs=8, rollout_len=400, n_minibatches=1, chunk_len=10, activation="relu",
-             value_norm="running", lr=5e-4, ent_start=0.01, ent_end=0.01, eval_every=5,
-             eval_envs=8, transfer_switch=0.5)
+             value_norm="running", lr=5e-4, eval_every=5, eval_envs=8, transfer_switch=0.5)
 PRESETS[("smax_3s_vs_5z", "discrete")] = dict(
     _SMAC, total_steps=3_200_000, epochs=15, clip_eps=0.05, eval_steps=250,
-    xi_start=1.0, xi_end=0.05, zeta_start=0.05, zeta_end=0.05, alpha_start=0.0,
-    alpha_end=0.5, beta_start=9.0, beta_end=1.0, schedule_reference_updates=1000,
-    **{f"{k}_updates": 1000 for k in ("xi", "zeta", "alpha", "beta", "ent")})
+    xi=S(1.0, 0.05, 1000), zeta=S(0.05, 0.05, 1000), alpha=S(0.0, 0.5, 1000),
+    beta=S(9.0, 1.0, 1000), ent=S(0.01, 0.01, 1000), schedule_reference_updates=1000)
 PRESETS[("smax_10m_vs_11m", "discrete")] = dict(
     _SMAC, total_steps=4_000_000, epochs=10, clip_eps=0.2, eval_steps=150,
-    xi_start=0.5, xi_end=0.2, zeta_start=0.2, zeta_end=0.2, alpha_start=0.0,
-    alpha_end=0.1, beta_start=30.0, beta_end=2.0, schedule_reference_updates=1250,
-    **{f"{k}_updates": 1250 for k in ("xi", "zeta", "alpha", "beta", "ent")})
+    xi=S(0.5, 0.2, 1250), zeta=S(0.2, 0.2, 1250), alpha=S(0.0, 0.1, 1250),
+    beta=S(30.0, 2.0, 1250), ent=S(0.01, 0.01, 1250), schedule_reference_updates=1250)
 # Football (section 5.6, appendix B.2, table B.5): updates of 1,024 steps (8 envs x 128), 8
 # epochs over minibatches of 256 steps (4 of them), lambda 0.97, gamma 0.993, lr 1.9896e-4,
 # entropy 0.001, gradient clip 40, the per-group feed-forward network with ReLU; the reward
@@ -416,16 +529,16 @@ PRESETS[("smax_10m_vs_11m", "discrete")] = dict(
 PRESETS[("football", "discrete")] = dict(
     total_steps=50_000_000, n_envs=8, rollout_len=128, chunk_len=16, n_minibatches=4,
     epochs=8, network="groups", activation="relu", gamma=0.993, gae_lambda=0.97,
-    lr=1.9896e-4, clip_eps=0.2, max_grad_norm=40.0, ent_start=0.001, ent_end=0.001,
-    xi_start=0.5, xi_end=0.2, alpha_start=0.0, alpha_end=0.005, beta_start=0.005,
-    beta_end=0.0, zeta_start=0.2, zeta_end=0.2, eval_every=488, eval_envs=50,
-    eval_steps=3000, transfer_switch=0.4, schedule_reference_updates=48_828,
-    **{f"{k}_updates": 9_766 for k in ("xi", "alpha", "beta", "zeta", "ent")})
+    lr=1.9896e-4, clip_eps=0.2, max_grad_norm=40.0, ent=S(0.001, 0.001, 9_766),
+    xi=S(0.5, 0.2, 9_766), alpha=S(0.0, 0.005, 9_766), beta=S(0.005, 0.0, 9_766),
+    zeta=S(0.2, 0.2, 9_766), eval_every=488, eval_envs=50, eval_steps=3000,
+    transfer_switch=0.4, schedule_reference_updates=48_828)
+del S
 # No discrete positive-reward script exists; it uses the discrete Predator-Prey values.
 PRESETS[("predator_prey_positive", "discrete")] = PRESETS[("predator_prey", "discrete")]
 
-# What the reference code did where it departs from the paper's equations (issue text):
-# the continuous-Attack run clipped sigma to [0, xi], and the Gaussian KL is averaged.
+# What the authors' code did where it departs from the paper's equations: it averages the
+# Gaussian KL over action dimensions, and its continuous-Attack run clipped sigma to [0, xi].
 REFERENCE_VARIANT: dict[tuple[str, str], dict] = {
     key: dict(kl_reduction="mean", **({"sigma_clip": "zero_to_xi"}
                                       if key == ("attack", "continuous") else {}))
@@ -436,24 +549,29 @@ VARIANTS = ("paper", "reference")
 
 def preset(scenario: str, action: str | None = None, method: str = "irat",
            variant: str = "paper", **overrides) -> TrainConfig:
-    """The paper's configuration for a scenario, then ``overrides`` on top. ``action``:
-    the scenario's default action type if None (continuous, or discrete for SMAX).
+    """The paper's configuration for a scenario, then ``overrides`` on top (fields, or
+    schedule parts as ``**{"xi.end": 0.3}``). ``action``: the scenario's default action type
+    if None (continuous, or discrete for SMAX and football).
 
     ``variant="reference"`` also applies the reference code's departures from the paper's
     equations (see ``REFERENCE_VARIANT``).
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; valid variants: {', '.join(VARIANTS)}")
-    check_fields(overrides)
     import envs
 
-    if scenario in envs.REGISTRY and action is None:
+    if action is None and scenario in envs.REGISTRY:
         action = envs.default_action(scenario)
-    values = dict(PRESETS.get((scenario, action), {}))
+    check_problem(scenario, action)
+    get_method(method)
+    for path in overrides:
+        field_type(path)
+    values = dict(PRESETS[(scenario, action)])
     if variant == "reference":
-        values.update(REFERENCE_VARIANT.get((scenario, action), {}))
-    values.update(overrides)
-    return TrainConfig(scenario=scenario, action=action, method=method, **values)
+        values.update(REFERENCE_VARIANT[(scenario, action)])
+    base = dataclasses.replace(TrainConfig(), scenario=scenario, action=action, method=method,
+                               **values)
+    return with_values(base, overrides)
 
 
 __all__ = [
@@ -464,7 +582,10 @@ __all__ = [
     "PRESETS",
     "Hyper",
     "Method",
+    "RewardChoice",
+    "Schedule",
     "TrainConfig",
     "get_method",
     "preset",
+    "traced",
 ]

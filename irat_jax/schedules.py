@@ -1,7 +1,8 @@
-"""Coefficient schedules as pure functions of the update index (reference section 3.5).
+"""The scheduled coefficients of one update, a pure function of the update index.
 
-The reference moves every coefficient by ``(start - end) / N`` after each update and clamps
-it at ``end``; update ``k`` (0-based) therefore uses ``start + (end - start) * min(k / N, 1)``.
+Each coefficient is a :class:`irat_jax.config.Schedule` (start, end, length), declared in the
+config and carried by :class:`irat_jax.config.Hyper` at the length the run uses; see
+:meth:`Schedule.at` for the rule the authors' code follows.
 """
 
 from __future__ import annotations
@@ -9,33 +10,20 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-
-def linear(start, end, length, update):
-    """Linear from ``start`` at update 0 to ``end`` at update ``length``, then constant."""
-    frac = jnp.clip(jnp.asarray(update, jnp.float32) / length, 0.0, 1.0)
-    return start + (end - start) * frac
+SCHEDULED = ("xi", "alpha", "beta", "zeta", "ent")
 
 
 @struct.dataclass
 class Coefficients:
     """The scheduled coefficients in force at one update."""
 
-    xi: jnp.ndarray
-    alpha: jnp.ndarray
-    beta: jnp.ndarray
-    zeta: jnp.ndarray
-    ent: jnp.ndarray
+    xi: jnp.ndarray  # cooperation-oriented clip range of pi_I (eq. 2)
+    alpha: jnp.ndarray  # KL coefficient of pi_I (eq. 5)
+    beta: jnp.ndarray  # KL coefficient of pi_T (eq. 7)
+    zeta: jnp.ndarray  # clip range of pi_T (eq. 7)
+    ent: jnp.ndarray  # entropy coefficient of both policies
 
 
-def make_schedules(config):
-    """Build ``coefficients(hyper, update) -> Coefficients`` once from the static config."""
-    names = ("xi", "alpha", "beta", "zeta", "ent")
-    lengths = {name: config.schedule_length(name) for name in names}
-
-    def coefficients(hyper, update) -> Coefficients:
-        value = lambda name: linear(
-            getattr(hyper, f"{name}_start"), getattr(hyper, f"{name}_end"), lengths[name], update
-        )
-        return Coefficients(**{name: value(name) for name in lengths})
-
-    return coefficients
+def coefficients(hyper, update) -> Coefficients:
+    """Every scheduled coefficient of ``hyper`` at update ``update`` (0-based)."""
+    return Coefficients(**{name: getattr(hyper, name).at(update) for name in SCHEDULED})

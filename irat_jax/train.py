@@ -1,8 +1,9 @@
 """The trainer: ``make_train(config)`` builds one jit-compilable program for any method.
 
     trainer = make_train(config)
-    state, metrics = jax.jit(trainer.train)(key)            # one seed
+    state, metrics = jax.jit(trainer.train)(key)            # one seed, config's values
     state, metrics = jax.jit(jax.vmap(trainer.train))(keys)  # many seeds, one program
+    state, metrics = jax.jit(trainer.train)(key, hyper)     # other traced values (Hyper)
 
 One update (``_update``) is: a rollout of ``rollout_len`` steps in ``n_envs`` environments with
 the behaviour policy (pi_I for IRAT); GAE for every critic's reward stream; value-normaliser
@@ -32,7 +33,11 @@ from irat_jax import losses
 from irat_jax import networks as nets
 from irat_jax.config import Hyper, TrainConfig
 from irat_jax.pcgrad import pcgrad_sum
-from irat_jax.schedules import make_schedules
+from irat_jax.schedules import coefficients
+
+# The actors' order on their stacked axis: the behaviour policy pi_I first, then IRAT's team
+# policy pi_T. Single-actor methods have pi_I alone.
+PI_I, PI_T = 0, 1
 
 
 @struct.dataclass
@@ -105,20 +110,14 @@ class Trainer:
         self.state_from_obs = bool(env.global_state_from_obs)
         self.K = m.n_actors
         self.streams = m.critics
-        # Input of each critic: the global state, except Multi-Critic/PCGrad's individual
-        # critic, which the reference feeds the local observation.
-        self.critic_local = tuple(
-            m.objective != "irat" and m.reward == "multi" and s == "individual"
-            for s in self.streams
-        )
+        self.critic_local = m.critic_local  # per critic: local observation or global state
         groups = env.obs_groups if c.network == "groups" else None
         self.actor = nets.Actor(env.action_dim, env.discrete, c.hidden, c.activation, c.log_std,
                                 groups)
         self.critic = nets.Critic(c.hidden, c.activation, groups)
         self.eval_counts = tuple(env.eval_counts)
-        self.coefficients = make_schedules(c)
         self.optimizer = optax.scale_by_adam(eps=c.adam_eps)
-        self.team_actor = self.K - 1  # the policy evaluated for the team objective
+        self.team_actor = PI_T if self.K == 2 else PI_I  # the policy of the team objective
 
     # ------------------------------------------------------------------ helpers
     def _critic_rows(self, local: bool, n_env: int) -> int:
@@ -193,7 +192,7 @@ class Trainer:
         return hs, vs
 
     # ------------------------------------------------------------------ init
-    def init(self, key, hyper: Hyper | None = None) -> RunnerState:
+    def init(self, key) -> RunnerState:
         c = self.config
         key, k_actor, k_actor2, k_env, *k_critics = jax.random.split(key, 5 + len(self.streams))
         n_rows = c.n_envs * self.n_agents
@@ -260,7 +259,7 @@ class Trainer:
             )
             dist = jax.tree.map(lambda x: x[:, 0], dist)  # [K, E*N, A]
             dist = self._masked(dist, mask)
-            behaviour = jax.tree.map(lambda x: x[0], dist)
+            behaviour = jax.tree.map(lambda x: x[PI_I], dist)
             action = nets.sample(behaviour, k_act, self.discrete)
             logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
             critic_h, values, _ = self._values(p, rs.critic_h, rs.obs, global_state, rs.start,
@@ -314,9 +313,9 @@ class Trainer:
     # ------------------------------------------------------------------ targets
     def _reward_weights(self, stream, hyper, update):
         """``(w_individual, w_team)`` of a reward stream at this update. The single critic of
-        IR/TR/RS/Transfer (stream ``"reward"``) reads ``hyper.reward_kind``: individual
-        ``(1, 0)``, team ``(0, 1)``, shaped ``(1, rs_weight)``, transfer ``(1, 0)`` until update
-        ``round(transfer_switch * n_updates)``, then ``(0, 1)``."""
+        IR/TR/RS/Transfer (stream ``"reward"``) reads the traced one-hot ``hyper.reward``
+        (:class:`irat_jax.config.RewardChoice`); Transfer switches at update
+        ``round(transfer_switch * n_updates)``."""
         one, zero = jnp.float32(1.0), jnp.float32(0.0)
         if stream == "individual":
             return one, zero
@@ -324,13 +323,11 @@ class Trainer:
             return zero, one
         if stream != "reward":
             raise ValueError(f"unknown reward stream {stream!r}")
-        kind = jnp.round(hyper.reward_kind).astype(jnp.int32)
+        r = hyper.reward
         switch = jnp.round(hyper.transfer_switch * self.config.n_updates)
-        transferred = update >= switch
-        w_i = jnp.select([kind == 1, kind == 3], [zero, jnp.where(transferred, zero, one)], one)
-        w_t = jnp.select([kind == 1, kind == 2, kind == 3],
-                         [one, jnp.float32(hyper.rs_weight), jnp.where(transferred, one, zero)],
-                         zero)
+        transferred = (update >= switch).astype(jnp.float32)
+        w_i = r.individual + r.shaped + r.transfer * (1.0 - transferred)
+        w_t = r.team + r.shaped * hyper.rs_weight + r.transfer * transferred
         return w_i, w_t
 
     def _targets(self, rs: RunnerState, traj: Transition, hyper):
@@ -477,55 +474,41 @@ class Trainer:
         ent = jax.vmap(nets.entropy, in_axes=(0, None))(dist, self.discrete)
         logp_old = jnp.moveaxis(mb["logp"], -1, 0)  # [K, L, S, N]
         dist_old = jax.tree.map(lambda x: jnp.moveaxis(x, 3, 0), mb["dist"])  # [K, L, S, N, A]
-        adv = [t["adv"] for t in mb["targets"]]
-        pick = lambda d, k: jax.tree.map(lambda x: x[k], d)
+        adv = [t["adv"] for t in mb["targets"]]  # per critic, in the order of self.streams
         zero = jnp.float32(0.0)
         metrics = {}
 
-        ratio = jnp.exp(logp[0] - logp_old[0])
+        ratio = jnp.exp(logp[PI_I] - logp_old[PI_I])
         metrics["pi_I/ppo_clip_frac"] = mean(
             losses.clip_fraction(ratio, 1 - hyper.clip_eps, 1 + hyper.clip_eps))
-        metrics["pi_I/entropy"] = mean(ent[0])
+        metrics["pi_I/entropy"] = mean(ent[PI_I])
         out = {}
         if m.objective == "irat":
-            d_team_old, d_ind_old = pick(dist_old, 1), pick(dist_old, 0)
-            j_i, sigma, j_clip, _ = losses.irat_individual(
-                logp[0], logp_old[0], logp_old[1], adv[0], hyper.clip_eps, coef.xi,
-                c.sigma_clip, hyper.icp > 0.5, c.log_prob_floor,
-            )
-            kl_i = nets.kl(d_team_old, pick(dist, 0), self.discrete, c.kl_reduction)
-            ikl = hyper.ikl * coef.alpha * mean(kl_i)
-            j_t, rho = losses.irat_team(logp[1], logp_old[0], adv[1], coef.zeta,
-                                        hyper.tcp > 0.5, c.log_prob_floor)
-            kl_t = nets.kl(d_ind_old, pick(dist, 1), self.discrete, c.kl_reduction)
-            tkl = hyper.tkl * coef.beta * mean(kl_t)
-            out["pi_I"] = -mean(j_i) - coef.ent * mean(ent[0]) + ikl
-            out["pi_T"] = -mean(j_t) - coef.ent * mean(ent[1]) + tkl
-            low, high = ((0.0, coef.xi) if c.sigma_clip == "zero_to_xi"
-                         else (1 - coef.xi, 1 + coef.xi))
-            metrics.update({
-                "pi_I/surrogate": mean(j_i),
-                "pi_I/sigma": mean(sigma),
-                "pi_I/sigma_clip_frac": mean(losses.clip_fraction(sigma, low, high)),
-                "pi_I/icp_active_frac": mean((j_i != j_clip).astype(jnp.float32)),
-                "pi_I/kl": mean(kl_i), "pi_I/kl_term": ikl,
-                "pi_T/surrogate": mean(j_t),
-                "pi_T/rho": mean(rho),
-                "pi_T/clip_frac": mean(losses.clip_fraction(rho, 1 - coef.zeta, 1 + coef.zeta)),
-                "pi_T/tcp_active_frac": mean((j_t != rho * adv[1]).astype(jnp.float32)),
-                "pi_T/kl": mean(kl_t), "pi_T/kl_term": tkl,
-                "pi_T/entropy": mean(ent[1]),
-            })
+            policy = lambda d, k: jax.tree.map(lambda x: x[k], d)
+            kl_i = nets.kl(policy(dist_old, PI_T), policy(dist, PI_I), self.discrete,
+                           c.kl_reduction)  # KL(pi_T,old || pi_I)
+            out["pi_I"], m_i = losses.individual_policy_loss(
+                logp[PI_I], logp_old[PI_I], logp_old[PI_T], adv[0], kl_i, ent[PI_I], valid,
+                eps=hyper.clip_eps, xi=coef.xi, alpha=coef.alpha, ent_coef=coef.ent,
+                use_icp=hyper.icp > 0.5, use_kl=hyper.ikl, sigma_clip=c.sigma_clip,
+                floor=c.log_prob_floor)
+            kl_t = nets.kl(policy(dist_old, PI_I), policy(dist, PI_T), self.discrete,
+                           c.kl_reduction)  # KL(pi_I,old || pi_T)
+            out["pi_T"], m_t = losses.team_policy_loss(
+                logp[PI_T], logp_old[PI_I], adv[1], kl_t, ent[PI_T], valid, zeta=coef.zeta,
+                beta=coef.beta, ent_coef=coef.ent, use_tcp=hyper.tcp > 0.5, use_kl=hyper.tkl,
+                floor=c.log_prob_floor)
+            metrics.update({f"pi_I/{k}": v for k, v in m_i.items()})
+            metrics.update({f"pi_T/{k}": v for k, v in m_t.items()})
         else:
             if m.reward == "multi" and m.objective == "ppo":
                 a = [hyper.mc_weight_individual * adv[0] + hyper.mc_weight_team * adv[1]]
             else:
                 a = adv
-            surrogates = [mean(losses.ppo_clip(ratio, x, hyper.clip_eps)) for x in a]
-            for i, s in enumerate(surrogates):
-                out[f"pi_I/objective{i}"] = -s
-            out["pi_I/entropy"] = -coef.ent * mean(ent[0])
-            metrics["pi_I/surrogate"] = sum(surrogates)
+            parts, m_i = losses.ppo_policy_loss(ratio, a, ent[PI_I], valid, eps=hyper.clip_eps,
+                                                ent_coef=coef.ent)
+            out.update({f"pi_I/{k}": v for k, v in parts.items()})
+            metrics.update({f"pi_I/{k}": v for k, v in m_i.items()})
             for name in ("pi_I/sigma", "pi_I/sigma_clip_frac", "pi_I/icp_active_frac",
                          "pi_I/kl", "pi_I/kl_term", "pi_T/surrogate", "pi_T/rho",
                          "pi_T/clip_frac", "pi_T/tcp_active_frac", "pi_T/kl", "pi_T/kl_term",
@@ -588,7 +571,7 @@ class Trainer:
     # ------------------------------------------------------------------ update
     def _update(self, rs: RunnerState, hyper: Hyper):
         c = self.config
-        coef = self.coefficients(hyper, rs.update)
+        coef = coefficients(hyper, rs.update)
         rs, traj, rollout_stats = self._rollout(rs)
         rs, targets, weights = self._targets(rs, traj, hyper)
         seq = self._batch(traj, targets)
@@ -610,8 +593,9 @@ class Trainer:
                 grads, actor_norm, critic_norms = self._clip_grads(grads)
                 updates, opt_state = self.optimizer.update(grads, opt_state, params)
                 params = jax.tree.map(lambda p, u: p - hyper.lr * u, params, updates)
-                metrics["grad_norm/pi_I"] = actor_norm[0]
-                metrics["grad_norm/pi_T"] = actor_norm[-1] if self.K == 2 else jnp.float32(0.0)
+                metrics["grad_norm/pi_I"] = actor_norm[PI_I]
+                metrics["grad_norm/pi_T"] = (actor_norm[PI_T] if self.K == 2
+                                             else jnp.float32(0.0))
                 return (params, opt_state), metrics
 
             return jax.lax.scan(minibatch, carry, jnp.arange(c.n_minibatches))
@@ -662,7 +646,7 @@ class Trainer:
             return jnp.mean(jnp.sum(team, axis=0)), jnp.mean(ind), per_game
 
         team, ind, counts = jax.vmap(run)(rs.params.actors)
-        t, i = self.team_actor, 0
+        t, i = self.team_actor, PI_I
         # The env's own per-episode counts (football: goals, shots, passes, tackles).
         extra = {}
         for k, x in zip(self.eval_counts, counts, strict=True):
@@ -701,7 +685,7 @@ class Trainer:
         ``[n_updates]`` and ``metrics["eval"]`` leaves ``[n_evals + 1]`` (the first before
         any update)."""
         hyper = self.config.hyper() if hyper is None else hyper
-        rs = self.init(key, hyper)
+        rs = self.init(key)
         rs, eval0 = self.initial_eval(rs)
         rs, (train_m, eval_m) = self.run(rs, hyper, self.config.n_evals)
         train_m = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), train_m)
@@ -710,7 +694,8 @@ class Trainer:
 
 
 def make_train(config: TrainConfig, env=None, env_params=None) -> Trainer:
-    """Build the trainer for ``config``; ``trainer.train(key[, hyper])`` is the whole run.
+    """Build the trainer for ``config``; ``trainer.train(key[, hyper])`` is the whole run
+    (``hyper``: :meth:`TrainConfig.hyper`'s values unless given).
 
     ``env`` (an :class:`envs.MultiAgentEnv`, with ``env_params`` or its defaults) replaces the
     registered scenario ``config.scenario``, e.g. a test-only or user-defined environment."""

@@ -1,7 +1,7 @@
 """Test-only reference engine: the IRAT authors' Multiwalker scene in Box2D 2.3.10.
 
-The scene is the one of the authors' fork (``irat_code/envs/sisl/walker/multi_walker.py``, facts
-in ``shared/reference/multiwalker-reference.md``), on flat ground, with nothing of the
+The scene is the one of the authors' fork (github.com/MDrW/ICML2022-IRAT,
+``irat_code/envs/sisl/walker/multi_walker.py``), on flat ground, with nothing of the
 observation: what the comparison tests need are the bodies, the motors, the contact events and
 the fork's team reward. It is not part of the package and needs ``Box2D`` (the ``dev`` extra);
 import it after ``pytest.importorskip("Box2D")``.

@@ -27,8 +27,8 @@ INVALID = {
     "--steps": (st.integers(-1000, 0).map(str), "--steps must be positive"),
     "--eval-every": (st.integers(-5, 0).map(str), "--eval-every must be positive"),
     "--checkpoint-every": (st.integers(-5, -1).map(str), "--checkpoint-every must be 0"),
-    "--action": (st.sampled_from(["hover", "Discrete", "box"]), "is not valid; choose one of"),
-    "--set": (st.sampled_from(["xi_stop=1", "lr=fast", "xi_end=-1", "scenario=spread",
+    "--action": (st.sampled_from(["hover", "Discrete", "box"]), "is not valid for"),
+    "--set": (st.sampled_from(["xi_stop=1", "lr=fast", "xi.end=-1", "scenario=spread",
                                "method=ir", "nonsense"]),
               ""),  # several messages; checked below to be one line naming the value
 }

@@ -1,7 +1,7 @@
 """Scenario tests: rewards, observations, episode ends, action types, batching and the registry.
 
 Expected values are worked out here from hand-placed states and the reference formulas
-(docs: /work/shared/reference/irat-reference.md section 1), never read back from the env.
+of the authors' MPE scenarios (github.com/MDrW/ICML2022-IRAT), never read back from the env.
 """
 
 from __future__ import annotations
@@ -466,6 +466,9 @@ def test_discrete_action_table():
         np.asarray(discrete_to_force(jnp.arange(5))),
         [[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]],
     )
+    # out of range is the no-op, jitted or not (plain indexing would make 7 and -1 act as -y)
+    for fn in (discrete_to_force, jax.jit(discrete_to_force)):
+        np.testing.assert_array_equal(np.asarray(fn(jnp.array([7, -1, 5]))), np.zeros((3, 2)))
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

@@ -20,7 +20,7 @@ from hypothesis.extra.numpy import arrays
 
 import envs
 from envs.mpe.attack import Attack
-from experiments import common, compare, render, reproduce
+from experiments import checkpoints, cli, compare, loop, render, reproduce, runfolder, stats
 from experiments import run as run_cli
 from experiments.sweep import sweep
 
@@ -44,7 +44,7 @@ def finished(tmp_path_factory):
 def test_run_writes_every_file(finished):
     for name in ("config.json", "metrics.csv", "summary.json", "curves.png"):
         assert (finished / name).stat().st_size > 0, name
-    assert common.latest_checkpoint(finished) is not None
+    assert checkpoints.latest_checkpoint(finished) is not None
     rows = read_csv(finished / "metrics.csv")
     assert len(rows) == 2 * 4  # 2 seeds x (1 + 3 evaluations)
     assert {r["seed"] for r in rows} == {"0", "1"}
@@ -70,9 +70,9 @@ def test_run_writes_every_file(finished):
 def test_resume_equals_uninterrupted(finished, tmp_path):
     out = tmp_path / "interrupted"
     out.mkdir()
-    config = common.build_config("attack", "irat", "continuous", 300, 2,
+    config = cli.build_config("attack", "irat", "continuous", 300, 2,
                                  sets={"n_envs": 2, "epochs": 2, "eval_envs": 2})
-    summary = common.run(config, 2, 0, out, quiet=True, max_blocks=1, echo=lambda *a: None)
+    summary = loop.run(config, 2, 0, out, quiet=True, max_blocks=1, echo=lambda *a: None)
     assert summary["status"] == "interrupted"
     assert len(read_csv(out / "metrics.csv")) == 2 * 2
     assert run_cli.main(["--resume", str(out), "--quiet"]) == 0
@@ -108,11 +108,12 @@ def test_existing_folder_is_not_overwritten(finished, capsys):
     (["--set", "lr=fast"], "lr='fast' is not a valid float"),
     (["--steps", "-5"], "--steps must be positive"),
     (["--seeds", "0"], "--seeds must be a positive integer"),
-    (["--set", "xi_end=-1"], "xi_end must be >= 0"),
+    (["--set", "xi.end=-1"], "xi.end must be >= 0"),
     (["--steps", "100", "--eval-every", "50"], "shorter than one evaluation interval"),
-    (["--action", "hover"], "action='hover' is not valid; choose one of: continuous"),
+    (["--action", "hover"], "action='hover' is not valid for 'predator_prey'; choose one of: "
+                                 "continuous, discrete"),
     (["--scenario", "multiwalker", "--action", "discrete"],
-     "action='discrete' is not valid; choose one of: continuous"),
+     "action='discrete' is not valid for 'multiwalker'; choose one of: continuous"),
     (["--scenario", "smax_3s_vs_5z", "--action", "continuous"], "choose one of: discrete"),
     (["--set", "scenario=spread"], "choose the scenario with --scenario"),
     (["--checkpoint-every", "-1"], "--checkpoint-every must be 0"),
@@ -142,14 +143,14 @@ def test_render_writes_a_gif(finished, tmp_path):
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     path = tmp_path / "metrics.csv"
-    common.atomic_write(path, "old\n")
+    runfolder.atomic_write(path, "old\n")
 
     def boom(self, text):
         raise OSError("disk full")
 
     monkeypatch.setattr(Path, "write_text", boom)
     with pytest.raises(OSError):
-        common.atomic_write(path, "new\n")
+        runfolder.atomic_write(path, "new\n")
     monkeypatch.undo()
     assert path.read_text() == "old\n"
 
@@ -170,19 +171,19 @@ class PoisonedAttack(Attack):
 
 def test_non_finite_stops_with_seed_and_update_and_keeps_results(tmp_path):
     env = PoisonedAttack(action_type="continuous")
-    config = common.build_config("attack", "ir", "continuous", 600, 2,
+    config = cli.build_config("attack", "ir", "continuous", 600, 2,
                                  sets={"n_envs": 2, "epochs": 1, "eval_envs": 2})
     out = tmp_path / "nan"
     out.mkdir()
-    with pytest.raises(common.NonFiniteError, match=r"seed 0 at update \d+") as err:
-        common.run(config, 1, 0, out, quiet=True, env=env, echo=lambda *a: None)
+    with pytest.raises(loop.NonFiniteError, match=r"seed 0 at update \d+") as err:
+        loop.run(config, 1, 0, out, quiet=True, env=env, echo=lambda *a: None)
     update = int(str(err.value).split("at update ")[1].split(";")[0])
     # 25 steps per update: the clock passes 60 during the third update (index 2)
     assert update == 2
     rows = read_csv(out / "metrics.csv")
     assert [r["eval"] for r in rows] == ["0", "1"]  # the good block is kept
     assert all(np.isfinite(float(r["eval/team_return"])) for r in rows)
-    assert common.latest_checkpoint(out).name == "block_000001"
+    assert checkpoints.latest_checkpoint(out).name == "block_000001"
     assert json.loads((out / "summary.json").read_text())["status"] == "non-finite"
     assert envs.REGISTRY["attack"] is Attack  # the test env was never registered
 
@@ -234,10 +235,10 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
     cont = tmp_path / "cont"
     shutil.copytree(out / "ir", cont / "ir")
     kept = (cont / "ir" / "metrics.csv").stat().st_mtime_ns
-    config = common.build_config("attack", "tr", "continuous", 200, 2,
+    config = cli.build_config("attack", "tr", "continuous", 200, 2,
                                  sets={"n_envs": 2, "epochs": 1, "eval_envs": 2})
     (cont / "tr").mkdir()
-    stopped = common.run_group({"tr": config}, 2, 0, {"tr": cont / "tr"}, quiet=True,
+    stopped = loop.run_group({"tr": config}, 2, 0, {"tr": cont / "tr"}, quiet=True,
                                max_blocks=1, echo=lambda *a: None)
     assert stopped["tr"]["status"] == "interrupted"
     assert compare.main(args[:-1] + [str(cont), "--continue"]) == 0
@@ -253,10 +254,10 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
 
 
 def test_run_group_rejects_methods_of_different_programs(tmp_path):
-    configs = {m: common.build_config("attack", m, "continuous", 400, 2, "paper", {})
+    configs = {m: cli.build_config("attack", m, "continuous", 400, 2, "paper", {})
                for m in ("irat", "ir")}
-    with pytest.raises(common.UsageError, match="does not share a program"):
-        common.run_group(configs, 1, 0, {m: tmp_path / m for m in configs})
+    with pytest.raises(cli.UsageError, match="does not share a program"):
+        loop.run_group(configs, 1, 0, {m: tmp_path / m for m in configs})
     assert not any(tmp_path.iterdir())
 
 
@@ -264,12 +265,12 @@ def test_figures_redraw_both_ablation_panels(tmp_path):
     """A folder holding every ablation gets the two panels of figure 3 besides its figure."""
     cmp_dir = tmp_path / "predator_prey-continuous-ablations"
     config = {"config": {"scenario": "predator_prey", "action": "continuous"}}
-    for i, m in enumerate(compare.GROUPS["ablations"]):
+    for i, m in enumerate(cli.GROUPS["ablations"]):
         (cmp_dir / m).mkdir(parents=True)
         (cmp_dir / m / "config.json").write_text(json.dumps(config))
         rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": i + s + e,
                  "eval/exp_individual_reward": 0.1 * e} for s in range(2) for e in range(3)]
-        common.write_csv(cmp_dir / m / "metrics.csv", rows)
+        runfolder.write_csv(cmp_dir / m / "metrics.csv", rows)
     assert reproduce.main(["--figures", str(tmp_path)]) == 0
     for name in ("curves.png", "curves-clip-terms.png", "curves-kl-terms.png"):
         assert (cmp_dir / name).stat().st_size > 0, name
@@ -283,7 +284,7 @@ def test_tables_summarise_the_last_tenth_by_hand(tmp_path, capsys):
     rows = [{"seed": s, "eval": e, "env_steps": 50 * e,
              "eval/team_return": 10 * s + e, "eval/team_return_individual_policy": 2 * e,
              "eval/exp_individual_reward": 0.5} for s in (3, 4) for e in range(21)]
-    common.write_csv(run / "metrics.csv", rows)
+    runfolder.write_csv(run / "metrics.csv", rows)
     assert reproduce.main(["--tables", str(tmp_path)]) == 0
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| ir"))
     cells = [c.strip() for c in row.strip("|").split("|")]
@@ -299,10 +300,10 @@ def test_tables_summarise_the_last_tenth_by_hand(tmp_path, capsys):
 
 def test_trailing_mean_by_hand():
     y = np.array([[1.0, 3.0, 5.0, 7.0], [0.0, 0.0, 6.0, 0.0]])
-    np.testing.assert_allclose(common.trailing_mean(y, 3),
+    np.testing.assert_allclose(stats.trailing_mean(y, 3),
                                [[1.0, 2.0, 3.0, 5.0], [0.0, 0.0, 2.0, 2.0]])
-    np.testing.assert_array_equal(common.trailing_mean(y, 1), y)
-    np.testing.assert_allclose(common.trailing_mean(y, 10)[:, -1], y.mean(1))
+    np.testing.assert_array_equal(stats.trailing_mean(y, 1), y)
+    np.testing.assert_allclose(stats.trailing_mean(y, 10)[:, -1], y.mean(1))
 
 
 @settings(max_examples=40, deadline=None)
@@ -311,7 +312,7 @@ def test_trailing_mean_by_hand():
 def test_bootstrap_band_stays_within_the_data(y):
     """Unlike a t-band from few seeds, the band never leaves the range of the seeds' values
     (team returns and exp(individual reward) cannot be negative)."""
-    low, high = common.bootstrap_band(y)
+    low, high = stats.bootstrap_band(y)
     assert np.all(low >= y.min(0) - 1e-9) and np.all(high <= y.max(0) + 1e-9)
     assert np.all(low <= high + 1e-9)
 
@@ -327,7 +328,7 @@ def test_football_folders_get_the_figure4_table_and_panel(tmp_path, capsys):
              "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0,
              "eval/goals": 2 * e + s, "eval/tackles": 1.0, "eval/passes": e, "eval/shots": 3.0}
             for s in (0, 1) for e in range(3)]
-    common.write_csv(run / "metrics.csv", rows)
+    runfolder.write_csv(run / "metrics.csv", rows)
     assert reproduce.main(["--tables", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "figure 4, counts per game" in out

@@ -13,9 +13,9 @@ import pytest
 from irat_jax import advantages as adv_lib
 from irat_jax import losses
 from irat_jax import networks as nets
-from irat_jax.config import preset
+from irat_jax.config import Schedule, preset
 from irat_jax.pcgrad import pcgrad_sum, project_conflicting
-from irat_jax.schedules import linear, make_schedules
+from irat_jax.schedules import coefficients
 
 JIT = pytest.mark.parametrize("jit", [False, True], ids=["eager", "jit"])
 
@@ -118,12 +118,57 @@ def test_irat_team_hand_worked(jit):
     lp_b = jnp.log(jnp.full(4, 0.4))
     lp_t = jnp.log(0.4 * jnp.array([0.5, 1.5, 1.5, 1.0]))
     adv = jnp.array([-1.0, 2.0, -2.0, 3.0])
-    j, rho = fn(lp_t, lp_b, adv, 0.2)
-    np.testing.assert_allclose(rho, [0.5, 1.5, 1.5, 1.0], rtol=1e-6)
+    t = fn(lp_t, lp_b, adv, 0.2)
+    np.testing.assert_allclose(t.rho, [0.5, 1.5, 1.5, 1.0], rtol=1e-6)
     # min(rho A, clip A): -.5 vs -.8 -> -.8;  3 vs 2.4 -> 2.4;  -3 vs -2.4 -> -3;  3
-    np.testing.assert_allclose(j, [-0.8, 2.4, -3.0, 3.0], rtol=1e-6)
-    j, _ = fn(lp_t, lp_b, adv, 0.2, False)  # TCP off: rho A
-    np.testing.assert_allclose(j, [-0.5, 3.0, -3.0, 3.0], rtol=1e-6)
+    np.testing.assert_allclose(t.objective, [-0.8, 2.4, -3.0, 3.0], rtol=1e-6)
+    np.testing.assert_allclose(t.unclipped, [-0.5, 3.0, -3.0, 3.0], rtol=1e-6)
+    t = fn(lp_t, lp_b, adv, 0.2, False)  # TCP off: rho A
+    np.testing.assert_allclose(t.objective, [-0.5, 3.0, -3.0, 3.0], rtol=1e-6)
+
+
+def test_individual_policy_loss_is_eq5():
+    """L_I = -E[J] + alpha E[KL(pi_T,old || pi_I)] - c E[H], over valid samples only; the
+    fourth sample is padding with huge values that must not count."""
+    sigma, ratio = jnp.array([0.5, 2.0, 0.9, 1.0]), jnp.array([1.0, 1.0, 1.5, 1.0])
+    adv = jnp.array([-2.0, 2.0, 2.0, 1e6])
+    p_new = 0.5 * ratio
+    args = (jnp.log(p_new), jnp.log(jnp.full(4, 0.5)), jnp.log(p_new / sigma), adv,
+            jnp.array([0.1, 0.3, 0.2, 9.0]), jnp.array([1.0, 2.0, 3.0, 100.0]),
+            jnp.array([1.0, 1.0, 1.0, 0.0]))
+    kw = dict(eps=0.2, xi=0.3, alpha=0.5, ent_coef=0.01, use_icp=1.0, use_kl=1.0)
+    # J (eq. 3-4, see test_irat_individual_both_branches): [-1.4, 2.0, 2.4], mean 1.0;
+    # KL mean 0.2 -> 0.5 * 0.2 = 0.1; entropy mean 2 -> 0.01 * 2 = 0.02
+    loss, m = losses.individual_policy_loss(*args, **kw)
+    np.testing.assert_allclose(loss, -1.0 + 0.1 - 0.02, rtol=1e-6)
+    np.testing.assert_allclose([m["surrogate"], m["kl"], m["kl_term"]], [1.0, 0.2, 0.1],
+                               rtol=1e-6)
+    np.testing.assert_allclose(m["sigma"], (0.5 + 2.0 + 0.9) / 3, rtol=1e-6)
+    # sigma 0.5 and 2.0 lie outside [0.7, 1.3]; only the first sample's J differs from J_CLIP
+    np.testing.assert_allclose([m["sigma_clip_frac"], m["icp_active_frac"]], [2 / 3, 1 / 3],
+                               rtol=1e-6)
+    loss, m = losses.individual_policy_loss(*args, **{**kw, "use_kl": 0.0})
+    np.testing.assert_allclose([loss, m["kl_term"]], [-1.02, 0.0], rtol=1e-6)
+    # without ICP, J is PPO's clip: [-2, 2, 2.4], mean 0.8
+    loss, m = losses.individual_policy_loss(*args, **{**kw, "use_icp": 0.0})
+    np.testing.assert_allclose([loss, m["icp_active_frac"]], [-0.8 + 0.1 - 0.02, 0.0],
+                               rtol=1e-6)
+
+
+def test_team_policy_loss_is_eq7():
+    """L_T = -E[min(rho A, clip(rho, 1 +- zeta) A)] + beta E[KL(pi_I,old || pi_T)] - c E[H]."""
+    lp_b = jnp.log(jnp.full(3, 0.4))
+    lp_t = jnp.log(0.4 * jnp.array([0.5, 1.5, 1.0]))
+    args = (lp_t, lp_b, jnp.array([-1.0, 2.0, 3.0]), jnp.array([0.2, 0.4, 0.6]), jnp.ones(3),
+            jnp.ones(3))
+    kw = dict(zeta=0.2, beta=2.0, ent_coef=0.1, use_tcp=1.0, use_kl=1.0)
+    # J_T = [-0.8, 2.4, 3.0], mean 4.6 / 3; KL mean 0.4 -> 0.8; entropy 1 -> 0.1
+    loss, m = losses.team_policy_loss(*args, **kw)
+    np.testing.assert_allclose(loss, -4.6 / 3 + 0.8 - 0.1, rtol=1e-6)
+    np.testing.assert_allclose([m["rho"], m["clip_frac"], m["tcp_active_frac"]],
+                               [1.0, 2 / 3, 2 / 3], rtol=1e-6)
+    loss, _ = losses.team_policy_loss(*args, **{**kw, "use_tcp": 0.0})  # rho A: mean 5.5 / 3
+    np.testing.assert_allclose(loss, -5.5 / 3 + 0.8 - 0.1, rtol=1e-6)
 
 
 def test_clipped_value_loss_hand_worked():
@@ -175,15 +220,16 @@ def test_categorical_kl_matches_monte_carlo():
     "update, expected", [(0, 3.0), (2500, 2.375), (5000, 1.75), (10_000, 0.5), (25_000, 0.5)]
 )
 def test_linear_schedule(update, expected):
-    np.testing.assert_allclose(linear(3.0, 0.5, 10_000, update), expected, rtol=1e-6)
-    np.testing.assert_allclose(jax.jit(linear)(3.0, 0.5, 10_000, update), expected, rtol=1e-6)
+    xi = Schedule(3.0, 0.5, 10_000)
+    np.testing.assert_allclose(xi.at(update), expected, rtol=1e-6)
+    np.testing.assert_allclose(jax.jit(lambda s, u: s.at(u))(xi, update), expected, rtol=1e-6)
 
 
 def test_preset_schedules_follow_the_paper_table():
     # Spread (continuous): xi 3 -> 0.5 over 10k, alpha 0.2 -> 2 over 10k, beta 1.5 -> 0 over 8k,
     # entropy 0.2 -> 0.05 over 9k.
     config = preset("spread")
-    coef = make_schedules(config)
+    coef = coefficients
     hyper = config.hyper()
     c = coef(hyper, 4000)
     np.testing.assert_allclose(c.xi, 3.0 - 2.5 * 0.4, rtol=1e-6)
@@ -196,8 +242,8 @@ def test_preset_schedules_follow_the_paper_table():
     # scale_schedules compresses every length by n_updates / 10_000
     short = preset("spread", total_steps=8 * 25 * 100, scale_schedules=True)
     assert short.n_updates == 100
-    assert short.schedule_length("beta") == 80
-    np.testing.assert_allclose(make_schedules(short)(short.hyper(), 50).xi, 1.75, rtol=1e-6)
+    assert short.schedule("beta") == Schedule(1.5, 0.0, 80)
+    np.testing.assert_allclose(coefficients(short.hyper(), 50).xi, 1.75, rtol=1e-6)
 
 
 # ------------------------------------------------------------------------------ GAE

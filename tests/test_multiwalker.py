@@ -1,9 +1,10 @@
 """Multiwalker approximation: observation layout, rewards and episode ends on hand-placed
 states, the solver's physical properties, reference behaviours, batching and drawing.
 
-Expected values are worked out here from the reference facts
-(``shared/reference/multiwalker-reference.md``) and physics, never read back from the env.
-The comparison with a real engine (brax) is in ``test_multiwalker_engine.py``.
+Expected values are worked out here from the constants of the authors' fork (github.com/
+MDrW/ICML2022-IRAT, ``irat_code/envs/sisl/walker/multi_walker.py``) and physics, never read
+back from the env. The comparison with a real engine (Box2D) is in
+``test_multiwalker_box2d.py``; docs/multiwalker-engines.md says why it is Box2D.
 """
 
 from __future__ import annotations

@@ -186,7 +186,7 @@ def test_trainer_reads_the_global_state_hook():
     config = preset("spread", n_envs=2, rollout_len=5, epochs=1, eval_every=1, total_steps=10,
                     eval_envs=2, eval_steps=5)
     trainer = make_train(config, env=env)
-    rs = trainer.init(jax.random.key(0), config.hyper())
+    rs = trainer.init(jax.random.key(0))
     _, traj, _ = jax.jit(trainer._rollout)(rs)
     assert np.all(np.asarray(traj.global_state) == 7.0)
 
@@ -196,7 +196,7 @@ def test_trainer_on_3s_vs_5z_never_samples_an_unavailable_action():
                     total_steps=40, eval_envs=2, eval_steps=20)
     trainer = make_train(config)
     assert trainer.masked and trainer.state_dim == 96  # SMAX's world state, not 3 x 101 obs
-    rs = trainer.init(jax.random.key(1), config.hyper())
+    rs = trainer.init(jax.random.key(1))
     rollout = jax.jit(trainer._rollout)
     seen_unavailable = 0
     for _ in range(3):

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from irat_jax import ABLATIONS, BASELINES, make_train, preset
+from irat_jax.schedules import coefficients
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -221,7 +222,7 @@ def test_training_sequences_replay_the_rollout(scenario, method):
                     same_init=False)
     trainer = make_train(config)
     hyper = config.hyper()
-    rs = trainer.init(jax.random.key(0), hyper)
+    rs = trainer.init(jax.random.key(0))
     # distinct actors (same_init=False) and distinct critics, so that taking any state or
     # output of the wrong policy or critic shows
     critics = list(rs.params.critics)
@@ -270,8 +271,10 @@ def test_bad_config_errors_name_the_choices():
         preset("nowhere")
     with pytest.raises(ValueError, match="shorter than one evaluation interval"):
         preset("spread", total_steps=10)
-    with pytest.raises(ValueError, match="xi_end must be >= 0"):
-        preset("spread", xi_end=-1.0)
+    with pytest.raises(ValueError, match=r"xi\.end must be >= 0"):
+        preset("spread", **{"xi.end": -1.0})
+    with pytest.raises(ValueError, match="action='hover' is not valid for 'spread'"):
+        preset("spread", "hover")
 
 
 SHARDED = textwrap.dedent("""
@@ -354,7 +357,7 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     config = tiny("attack", "discrete", method, rs_weight=0.5)
     trainer = _ir_trainer()  # IR, TR and RS are one program: the method enters through hyper
     hyper = config.hyper()
-    rs = trainer.init(jax.random.key(4), hyper)
+    rs = trainer.init(jax.random.key(4))
     rs, traj, _ = jax.jit(trainer._rollout)(rs)
     norm = rs.value_norms[0]
     rs2, targets, _ = jax.jit(trainer._targets)(rs, traj, hyper)
@@ -377,7 +380,7 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
 
     # --- the actor gradient by hand, on the whole rollout as one minibatch
     mb = jax.jit(trainer._batch)(traj, targets)
-    coef = trainer.coefficients(hyper, rs2.update)
+    coef = coefficients(hyper, rs2.update)
     grads, _ = jax.jit(trainer._grads)(rs2.params, mb, coef, hyper)
 
     def ppo_loss(actor_params):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -48,18 +49,26 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ref", required=True, help="the git commit to compare against")
+    ap.add_argument("--cache", default=None, metavar="DIR",
+                    help="keep the ref's metrics in DIR/<ref>.npz and reuse them next time")
     args = ap.parse_args(argv)
+    cached = Path(args.cache) / f"{args.ref}.npz" if args.cache else None
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        subprocess.run(["git", "worktree", "add", "--detach", str(tmp / "before"), args.ref],
-                       cwd=ROOT, check=True, capture_output=True)
-        try:
-            dump(tmp / "before", tmp / "before.npz")
-            dump(ROOT, tmp / "after.npz")
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(tmp / "before")],
-                           cwd=ROOT, check=False, capture_output=True)
-        a, b = np.load(tmp / "before.npz"), np.load(tmp / "after.npz")
+        before = cached if cached is not None and cached.exists() else tmp / "before.npz"
+        if not before.exists():
+            subprocess.run(["git", "worktree", "add", "--detach", str(tmp / "before"), args.ref],
+                           cwd=ROOT, check=True, capture_output=True)
+            try:
+                dump(tmp / "before", before)
+            finally:
+                subprocess.run(["git", "worktree", "remove", "--force", str(tmp / "before")],
+                               cwd=ROOT, check=False, capture_output=True)
+            if cached is not None:
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy(before, cached)
+        dump(ROOT, tmp / "after.npz")
+        a, b = np.load(before), np.load(tmp / "after.npz")
         missing = sorted(set(a.files) ^ set(b.files))
         differ = [k for k in sorted(set(a.files) & set(b.files))
                   if not np.array_equal(a[k], b[k], equal_nan=True)]

@@ -340,7 +340,10 @@ class Football(MultiAgentEnv):
         u = uniform(key, (N_RANDOM,))
         ids = jnp.arange(N_PLAYERS)
         agents = ids[1:5]
-        legal = jnp.take_along_axis(self.action_mask(s, p), actions[:, None], 1)[:, 0]
+        # an illegal action, or an integer outside 0..18, is idle
+        inside = (actions >= 0) & (actions < observation.N_ACTIONS)
+        legal = jnp.take_along_axis(self.action_mask(s, p), jnp.where(inside, actions, 0)[:, None],
+                                    1)[:, 0] & inside
         a = jnp.where(legal, actions, IDLE).astype(jnp.int32)
         power = bot.stat(p.opponent_strength) / bot.stat(bot.PAPER_STRENGTH)
 

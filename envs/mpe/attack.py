@@ -27,12 +27,10 @@ from __future__ import annotations
 import dataclasses
 
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
-from envs.core import Rewards, split, uniform
-from envs.mpe import physics
-from envs.mpe.base import ParticleEnv, ParticleParams, ParticleState
+from envs.core import Rewards
+from envs.mpe.base import LandmarkEnv, ParticleParams
 
 
 @struct.dataclass
@@ -49,43 +47,12 @@ class AttackParams(ParticleParams):
 
 
 @dataclasses.dataclass(frozen=True)
-class Attack(ParticleEnv):
+class Attack(LandmarkEnv):
     name = "attack"
     n_agents = 3
     n_landmarks = 1
     obs_dim = 14
     params_cls = AttackParams
-
-    def entity_props(self, p):
-        na, nl = self.n_agents, self.n_landmarks
-        return physics.EntityProps(
-            size=jnp.concatenate([jnp.full((na,), p.agent_size), jnp.full((nl,), p.landmark_size)]),
-            # Static (NumPy) masks: physics computes only the colliding pairs.
-            mass=np.ones((na + nl,), np.float32),
-            movable=np.arange(na + nl) < na,
-            collide=np.arange(na + nl) < na,
-            max_speed=jnp.full((na + nl,), jnp.inf),
-        )
-
-    def agent_force(self, u, p):
-        return p.force_gain * u
-
-    def init_state(self, key, p):
-        k_a, k_l = split(key)
-        agents = p.agent_spawn * uniform(k_a, (self.n_agents, 2), -1.0, 1.0)
-        lms = p.landmark_spawn * uniform(k_l, (self.n_landmarks, 2), -1.0, 1.0)
-        pos = jnp.concatenate([agents, lms])
-        return ParticleState(pos=pos, vel=jnp.zeros_like(pos), t=jnp.int32(0))
-
-    def observe(self, state, p):
-        na = self.n_agents
-        flat = lambda x: x.reshape(na, -1)
-        landmark = self.relative_to_self(state, self.landmark_pos(state))
-        others = self.others_relative(state, na)
-        comm = jnp.zeros((na, 2 * (na - 1)))
-        return jnp.concatenate(
-            [state.vel[:na], state.pos[:na], flat(landmark), flat(others), comm], axis=-1
-        )
 
     def rewards(self, prev_state, state, p):
         agents = self.agent_pos(state)

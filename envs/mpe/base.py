@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs.core import Done, MultiAgentEnv, Rewards, discrete_to_force
+from envs.core import Done, MultiAgentEnv, Rewards, discrete_to_force, split, uniform
 from envs.mpe import physics
 
 
@@ -144,3 +144,43 @@ class ParticleEnv(MultiAgentEnv):
             [[j for j in range(n_visible) if j != i] for i in range(self.n_agents)], np.int32
         )
         return state.pos[idx] - self.agent_pos(state)[:, None, :]
+
+
+@dataclasses.dataclass(frozen=True)
+class LandmarkEnv(ParticleEnv):
+    """Spread and Attack: agents that move and collide with each other, landmarks that do
+    neither, force ``force_gain * a`` with no speed cap; agents start in
+    ``agent_spawn * U(-1, 1)^2`` and landmarks in ``landmark_spawn * U(-1, 1)^2``. The
+    observation is ``[v(2), p(2), each landmark's p - p, each other agent's p - p,
+    communication of the others (2 each, always zero: agents are silent)]``."""
+
+    def entity_props(self, p):
+        na, nl = self.n_agents, self.n_landmarks
+        return physics.EntityProps(
+            size=jnp.concatenate([jnp.full((na,), p.agent_size), jnp.full((nl,), p.landmark_size)]),
+            # Static (NumPy) masks: physics computes only the colliding pairs.
+            mass=np.ones((na + nl,), np.float32),
+            movable=np.arange(na + nl) < na,
+            collide=np.arange(na + nl) < na,
+            max_speed=jnp.full((na + nl,), jnp.inf),
+        )
+
+    def agent_force(self, u, p):
+        return p.force_gain * u
+
+    def init_state(self, key, p):
+        k_a, k_l = split(key)
+        agents = p.agent_spawn * uniform(k_a, (self.n_agents, 2), -1.0, 1.0)
+        lms = p.landmark_spawn * uniform(k_l, (self.n_landmarks, 2), -1.0, 1.0)
+        pos = jnp.concatenate([agents, lms])
+        return ParticleState(pos=pos, vel=jnp.zeros_like(pos), t=jnp.int32(0))
+
+    def observe(self, state, p):
+        na = self.n_agents
+        flat = lambda x: x.reshape(na, -1)
+        landmarks = self.relative_to_self(state, self.landmark_pos(state))
+        others = self.others_relative(state, na)
+        comm = jnp.zeros((na, 2 * (na - 1)))
+        return jnp.concatenate(
+            [state.vel[:na], state.pos[:na], flat(landmarks), flat(others), comm], axis=-1
+        )

@@ -23,12 +23,10 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
-from envs.core import Rewards, split, uniform
-from envs.mpe import physics
-from envs.mpe.base import ParticleEnv, ParticleParams, ParticleState
+from envs.core import Rewards
+from envs.mpe.base import LandmarkEnv, ParticleParams, ParticleState
 
 
 @struct.dataclass
@@ -48,46 +46,17 @@ class SpreadState(ParticleState):
 
 
 @dataclasses.dataclass(frozen=True)
-class Spread(ParticleEnv):
+class Spread(LandmarkEnv):
     name = "spread"
     n_agents = 4
     n_landmarks = 2
     obs_dim = 20
     params_cls = SpreadParams
 
-    def entity_props(self, p):
-        na, nl = self.n_agents, self.n_landmarks
-        return physics.EntityProps(
-            size=jnp.concatenate([jnp.full((na,), p.agent_size), jnp.full((nl,), p.landmark_size)]),
-            # Static (NumPy) masks: physics computes only the colliding pairs.
-            mass=np.ones((na + nl,), np.float32),
-            movable=np.arange(na + nl) < na,
-            collide=np.arange(na + nl) < na,
-            max_speed=jnp.full((na + nl,), jnp.inf),
-        )
-
-    def agent_force(self, u, p):
-        return p.force_gain * u
-
     def init_state(self, key, p):
-        k_a, k_l = split(key)
-        agents = p.agent_spawn * uniform(k_a, (self.n_agents, 2), -1.0, 1.0)
-        lms = p.landmark_spawn * uniform(k_l, (self.n_landmarks, 2), -1.0, 1.0)
-        pos = jnp.concatenate([agents, lms])
-        return SpreadState(
-            pos=pos, vel=jnp.zeros_like(pos), t=jnp.int32(0),
-            visited=jnp.zeros((self.n_landmarks,), bool),
-        )
-
-    def observe(self, state, p):
-        na = self.n_agents
-        flat = lambda x: x.reshape(na, -1)
-        landmarks = self.relative_to_self(state, self.landmark_pos(state))
-        others = self.others_relative(state, na)
-        comm = jnp.zeros((na, 2 * (na - 1)))
-        return jnp.concatenate(
-            [state.vel[:na], state.pos[:na], flat(landmarks), flat(others), comm], axis=-1
-        )
+        s = super().init_state(key, p)
+        return SpreadState(pos=s.pos, vel=s.vel, t=s.t,
+                           visited=jnp.zeros((self.n_landmarks,), bool))
 
     def rewards(self, prev_state, state, p):
         d = jnp.linalg.norm(

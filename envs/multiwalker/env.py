@@ -1,8 +1,8 @@
 """Multiwalker (the paper's figure 2d) as a pure-JAX approximation of the IRAT authors' fork.
 
 Two bipedal walkers carry a long package to the right (SISL multiwalker, as modified in
-``irat_code/envs/sisl/walker/multi_walker.py``; facts in ``shared/reference/
-multiwalker-reference.md``). Every constant is a field of :class:`MultiwalkerParams` with the
+``irat_code/envs/sisl/walker/multi_walker.py`` of the authors' public repository,
+github.com/MDrW/ICML2022-IRAT). Every constant is a field of :class:`MultiwalkerParams` with the
 reference value (Box2D pixels divided by SCALE = 30).
 
 Actions: ``[n_walkers, 4]`` in ``[-1, 1]`` = (hip1, knee1, hip2, knee2). As in Box2D each joint

@@ -1,0 +1,61 @@
+"""Orbax checkpoints of the whole batched trainer state and the metrics so far, so a resumed
+run continues with exactly the numbers an uninterrupted one would have produced."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from experiments.cli import UsageError
+
+
+def _to_saveable(state):
+    return state.replace(key=jax.random.key_data(state.key))
+
+
+def _from_saved(state):
+    return state.replace(key=jax.random.wrap_key_data(state.key))
+
+
+def save_checkpoint(out: Path, state, evals, train, block: int):
+    """Orbax checkpoint of the batched state and the metrics so far (orbax writes to a
+    temporary folder and renames it when complete); the previous one is removed after."""
+    import orbax.checkpoint as ocp
+
+    ckpt_dir = out / "checkpoints"
+    ckpt_dir.mkdir(exist_ok=True)
+    target = ckpt_dir / f"block_{block:06d}"
+    ck = ocp.StandardCheckpointer()
+    ck.save(target.resolve(), {"state": _to_saveable(state), "evals": evals, "train": train,
+                               "block": np.asarray(block, np.int64)}, force=True)
+    ck.wait_until_finished()
+    for old in ckpt_dir.glob("block_*"):
+        if old != target and old.is_dir():
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def latest_checkpoint(out: Path) -> Path | None:
+    found = sorted((out / "checkpoints").glob("block_*")) if (out / "checkpoints").exists() else []
+    found = [p for p in found if p.is_dir() and not p.name.endswith(".tmp")]
+    return found[-1] if found else None
+
+
+def load_checkpoint(path: Path, template_state, evals_t, train_t):
+    import orbax.checkpoint as ocp
+
+    abstract = jax.tree.map(
+        ocp.utils.to_shape_dtype_struct,
+        {"state": _to_saveable(template_state), "evals": evals_t, "train": train_t,
+         "block": np.zeros((), np.int64)},
+    )
+    try:
+        restored = ocp.StandardCheckpointer().restore(path.resolve(), abstract)
+    except Exception as e:  # orbax raises many kinds; the user needs the folder, not the trace
+        raise UsageError(f"checkpoint {str(path)!r} cannot be read ({type(e).__name__}); it "
+                         f"is the only one kept, so the run cannot resume: start it again "
+                         f"with --overwrite") from None
+    return _from_saved(restored["state"]), restored["evals"], restored["train"], \
+        int(restored["block"])

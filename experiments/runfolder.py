@@ -1,0 +1,152 @@
+"""A run folder's files: ``config.json`` (the config, seeds and provenance), ``metrics.csv``
+(one row per seed per evaluation), ``summary.json`` (final and best values across seeds), all
+written atomically, and reading them back."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import shutil
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from experiments.cli import UsageError
+from experiments.stats import mean_ci
+from irat_jax.config import TrainConfig
+
+EVAL_COLUMNS = ("eval/team_return", "eval/team_return_individual_policy",
+                "eval/exp_individual_reward", "eval/exp_individual_reward_individual_policy")
+
+
+def atomic_write(path: Path, text: str):
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def prepare_out(out: Path, overwrite: bool):
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise UsageError(f"output folder {str(out)!r} already holds files; pass --overwrite "
+                             f"to replace it or --resume {out} to continue it")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def write_summary(out: Path, summary: dict):
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
+
+
+def write_config(out: Path, config: TrainConfig, seeds: list[int], label: str, devices):
+    atomic_write(out / "config.json", json.dumps(
+        {"config": asdict(config), "seeds": seeds, "label": label,
+         "devices": [str(d) for d in devices], "versions": versions()},
+        indent=2, default=str))
+
+
+def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:
+    """The config and seeds a run folder's ``config.json`` recorded."""
+    saved = json.loads((Path(out) / "config.json").read_text())
+    return TrainConfig.from_dict(saved["config"]), list(saved["seeds"])
+
+
+def versions() -> dict:
+    import flax
+    import optax
+
+    try:
+        from importlib.metadata import version
+
+        project = version("irat-jax")
+    except Exception:  # noqa: BLE001 - not installed as a distribution
+        project = "unknown"
+    return {"jax": jax.__version__, "jaxlib": jax.lib.__version__ if hasattr(jax, "lib") else "",
+            "flax": flax.__version__, "optax": optax.__version__, "irat_jax": project,
+            "commit": source_commit(),
+            "python": sys.version.split()[0], "backend": jax.default_backend()}
+
+
+def source_commit() -> str:
+    """The git commit of the code that runs (``+dirty`` if its tracked files differ from it),
+    or ``"unknown"`` outside a git checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        run = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True,
+                                        timeout=10, check=True).stdout.strip()
+        commit = run("rev-parse", "HEAD")
+        dirty = run("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return commit + ("+dirty" if dirty else "")
+
+
+def metric_rows(config: TrainConfig, seeds: list[int], evals: dict, train: dict) -> list[dict]:
+    """One row per seed per evaluation. ``evals`` leaves ``[S, n_evals_done + 1]``; ``train``
+    leaves ``[S, n_updates_done]``; the train columns are means over the block before each
+    evaluation (empty for the evaluation before training)."""
+    n_eval = next(iter(evals.values())).shape[1]
+    rows = []
+    for s, seed in enumerate(seeds):
+        for e in range(n_eval):
+            row = {"seed": seed, "eval": e, "update": e * config.eval_every,
+                   "env_steps": e * config.eval_every * config.steps_per_update}
+            for k, v in evals.items():
+                row[k] = float(v[s, e])
+            for k, v in train.items():
+                if e == 0:
+                    row[k] = ""
+                else:
+                    block = v[s, (e - 1) * config.eval_every: e * config.eval_every]
+                    row[k] = float(np.mean(block))
+            rows.append(row)
+    return rows
+
+
+def write_csv(path: Path, rows: list[dict]):
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(path, buf.getvalue())
+
+
+def read_curves(run_dir: Path, columns=("eval/team_return", "eval/exp_individual_reward")):
+    """A run folder's evaluations from its ``metrics.csv``: ``(env_steps [E], {column:
+    [S, E]})`` with one row per seed, in seed order."""
+    rows = list(csv.DictReader((Path(run_dir) / "metrics.csv").open()))
+    seeds = sorted({int(r["seed"]) for r in rows})
+    by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in seeds}
+    n_e = {len(v) for v in by_seed.values()}
+    if len(n_e) != 1:
+        raise ValueError(f"{run_dir}/metrics.csv: seeds have different numbers of evaluations "
+                         f"{sorted(n_e)}")
+    first = by_seed[seeds[0]]
+    x = np.array([float(r["env_steps"]) for r in first])
+    return x, {k: np.array([[float(r[k]) for r in by_seed[s]] for s in seeds])
+               for k in columns}
+
+
+def summarise(config, seeds, evals, wall_s, steps_done, status) -> dict:
+    out = {"status": status, "seeds": seeds, "n_seeds": len(seeds), "wall_time_s": wall_s,
+           "env_steps_per_seed": steps_done,
+           "env_steps_per_s": steps_done * len(seeds) / wall_s if wall_s > 0 else None,
+           "metrics": {}}
+    for k in EVAL_COLUMNS:
+        v = np.asarray(evals[k])
+        final_m, final_ci = mean_ci(v[:, -1])
+        best = v.max(axis=1)
+        best_m, best_ci = mean_ci(best)
+        out["metrics"][k] = {"final_mean": final_m, "final_ci95": final_ci,
+                             "best_mean": best_m, "best_ci95": best_ci,
+                             "final_per_seed": v[:, -1].tolist()}
+    return out
+
+
