@@ -13,6 +13,14 @@ the returns, learns values in normalised space, and when the moments move rescal
 output layer so that its *unnormalised* predictions are unchanged. The head stays trainable (the
 reference's PopArt froze it by accident; this one does not). ``"running"`` normalises targets
 with the same moments but never touches the head; ``"none"`` is the identity.
+
+``"popart_reference"`` is the authors' PopArt as it ran (their ``algorithms/utils/popart.py``):
+the head is frozen (its parameters are replaced after the optimiser was built, so only the
+trunk learns), the moments are updated in every value-loss call with that minibatch's returns,
+and the head is rescaled with the *non-debiased* standard deviation, ``sqrt(mean_sq - mean^2)``
+clamped at 1e-4 (1 before the first update), without the mean shift: their "old" mean is the
+same tensor as the new one, updated in place. Normalising still uses the debiased moments. See
+:func:`reference_popart_update`.
 """
 
 from __future__ import annotations
@@ -99,3 +107,23 @@ def popart_rescale(head: dict, old: ValueNorm, new: ValueNorm) -> dict:
         "kernel": head["kernel"] * sd_old / sd_new,
         "bias": (sd_old * head["bias"] + mu_old - mu_new) / sd_new,
     }
+
+
+def _stored_std(stats: ValueNorm):
+    """The reference's ``PopArt.stddev``: ones at first, then the non-debiased std of the
+    moments, clamped at 1e-4."""
+    var = jnp.maximum(stats.mean_sq - stats.mean**2, 0.0)
+    return jnp.where(stats.debias > 0, jnp.maximum(jnp.sqrt(var), 1e-4), 1.0)
+
+
+def reference_popart_update(head: dict, stats: ValueNorm, x, mask, beta):
+    """The authors' ``PopArt.update(x)``: ``(head, stats)`` after one update with ``x``.
+
+    The moments move as in :meth:`ValueNorm.update`; the head becomes ``kernel * sd_old /
+    sd_new`` and ``bias * sd_old / sd_new`` with the stored non-debiased std (no mean term:
+    in their code ``old_mean`` aliases the mean that is updated in place)."""
+    new = stats.update(x, mask, beta)
+    old_sd, new_sd = _stored_std(stats), _stored_std(new)
+    return {"kernel": head["kernel"] * old_sd / new_sd,
+            "bias": old_sd * head["bias"] / new_sd}, new
+

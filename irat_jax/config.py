@@ -98,7 +98,7 @@ METHODS: dict[str, Method] = {
         "pcgrad", "multi", local_individual_critic=True,
         description="one actor, two PPO objectives, conflicting gradients projected",
     ),
-    # Ablations of paper section 5.5 (reference section 3.7).
+    # Ablations of paper section 5.5 (the authors' ablation scripts switch these four parts).
     "kl": _irat(False, False, True, True, "ablation: both KL terms, no clips"),
     "klicp": _irat(True, False, True, True, "ablation: both KL terms and ICP"),
     "kltcp": _irat(False, True, True, True, "ablation: both KL terms and TCP"),
@@ -179,7 +179,7 @@ class RewardChoice:
 ACTIVATIONS = ("tanh", "relu")
 NETWORKS = ("gru", "groups")
 LOG_STD = ("state", "learned")
-VALUE_NORMS = ("popart", "running", "none")
+VALUE_NORMS = ("popart", "popart_reference", "running", "none")
 KL_REDUCTIONS = ("sum", "mean")
 SIGMA_CLIPS = ("symmetric", "zero_to_xi")
 
@@ -196,14 +196,14 @@ class TrainConfig:
     action: str = "continuous"  # "continuous" or "discrete"
     method: str = "irat"  # any name of METHODS
     env_overrides: tuple = ()  # ((param, value), ...) passed to envs.make
-    # --- budget and layout (reference section 5) ---
+    # --- budget and layout (the authors' MPE scripts) ---
     total_steps: int = 2_000_000  # env steps (one step of one env, all agents)
     n_envs: int = 8
     rollout_len: int = 25
     eval_every: int = 25  # updates between evaluations
     eval_envs: int = 8
     eval_steps: int = 25
-    # --- base learner (Table B.1, reference 3.1) ---
+    # --- base learner (Table B.1 and the authors' MAPPO defaults) ---
     epochs: int = 10
     n_minibatches: int = 1
     chunk_len: int = 10  # recurrent chunk length; 0 = whole rollout (full BPTT)
@@ -211,7 +211,7 @@ class TrainConfig:
     network: str = "gru"  # "groups": table B.5's per-group feed-forward net (football)
     activation: str = "tanh"  # the reference ran Tanh (the paper's table says ReLU)
     log_std: str = "state"  # "state": tanh(Linear(h)) as the reference; "learned": a vector
-    value_norm: str = "popart"
+    value_norm: str = "popart"  # "popart_reference": the authors' frozen-head PopArt
     popart_beta: float = 0.99999
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -471,7 +471,7 @@ def with_values(config: TrainConfig, changes: dict) -> TrainConfig:
 
 
 # --------------------------------------------------------------------------------------
-# Per-scenario presets (paper Table B.2, reference section 5)
+# Per-scenario presets (paper Table B.2; the authors' scripts, irat_code/scripts/*.sh)
 # --------------------------------------------------------------------------------------
 
 S = Schedule
@@ -494,7 +494,7 @@ PRESETS: dict[tuple[str, str], dict] = {
         lr=7e-4, ent=S(0.3, 0.1, 8000), xi=S(3.0, 0.5, 10000), alpha=S(0.0, 1.0, 10000),
         beta=S(1.0, 0.0, 10000)),
 }
-# Multiwalker (reference section 2, multiwalker_irat.sh): 500-step rollouts, 6M steps = 1500
+# Multiwalker (the authors' multiwalker_irat.sh): 500-step rollouts, 6M steps = 1500
 # updates; xi *rises* 0.2 -> 0.5; alpha (pi_I's KL) 0 -> 1, beta (pi_T's KL) 1.5 -> 0.5;
 # Transfer switches at update 750 (half the run). Evaluation plays the 500-step limit.
 PRESETS[("multiwalker", "continuous")] = dict(

@@ -1,4 +1,4 @@
-"""Recurrent actor and critic networks (paper Table B.1, reference section 3.1).
+"""Recurrent actor and critic networks (paper Table B.1 and the authors' rMAPPO networks).
 
 Both share one trunk: ``LayerNorm(x) -> Dense(64) -> act -> LayerNorm -> Dense(64) -> act ->
 LayerNorm -> GRU(64) -> LayerNorm``. Weights use orthogonal initialisation (gain 5/3 for Tanh,

@@ -117,6 +117,8 @@ class Trainer:
         self.critic = nets.Critic(c.hidden, c.activation, groups)
         self.eval_counts = tuple(env.eval_counts)
         self.optimizer = optax.scale_by_adam(eps=c.adam_eps)
+        # the authors' PopArt: frozen heads, moments updated per minibatch (advantages.py)
+        self.reference_popart = c.value_norm == "popart_reference"
         self.team_actor = PI_T if self.K == 2 else PI_I  # the policy of the team objective
 
     # ------------------------------------------------------------------ helpers
@@ -357,6 +359,13 @@ class Trainer:
                 reward, self._per_agent(raw, local), self._per_agent(next_raw, local),
                 per_agent(terminal), per_agent(over), c.gamma, c.gae_lambda,
             )
+            if self.reference_popart:
+                # the moments move per minibatch (see _update): the raw returns go into the
+                # batch, and V_old is the head's output at rollout time, as stored there
+                out.append({"value_old": self._per_agent(traj.values[i], local),
+                            "target": returns, "adv": adv_lib.standardise(advantage, 1.0)})
+                norms.append(stats)
+                continue
             new_stats = stats
             if c.value_norm != "none":
                 new_stats = stats.update(returns, 1.0, c.popart_beta)
@@ -586,34 +595,60 @@ class Trainer:
                 seq_p = seq
 
             def minibatch(carry, i):
-                params, opt_state = carry
+                params, opt_state, norms = carry
                 mb = jax.tree.map(
                     lambda x: jax.lax.dynamic_slice_in_dim(x, i * mb_size, mb_size, 1), seq_p)
+                if self.reference_popart:
+                    mb, heads, norms = self._reference_popart(params, mb, norms)
                 grads, metrics = self._grads(params, mb, coef, hyper)
                 grads, actor_norm, critic_norms = self._clip_grads(grads)
+                if self.reference_popart:  # the head is not among the optimiser's parameters
+                    grads = grads.replace(critics=tuple(_with_head(g, jax.tree.map(
+                        jnp.zeros_like, g["params"]["head"])) for g in grads.critics))
                 updates, opt_state = self.optimizer.update(grads, opt_state, params)
                 params = jax.tree.map(lambda p, u: p - hyper.lr * u, params, updates)
+                if self.reference_popart:
+                    params = params.replace(critics=tuple(
+                        _with_head(p, h) for p, h in zip(params.critics, heads, strict=True)))
                 metrics["grad_norm/pi_I"] = actor_norm[PI_I]
                 metrics["grad_norm/pi_T"] = (actor_norm[PI_T] if self.K == 2
                                              else jnp.float32(0.0))
-                return (params, opt_state), metrics
+                return (params, opt_state, norms), metrics
 
             return jax.lax.scan(minibatch, carry, jnp.arange(c.n_minibatches))
 
         key, k_epochs = jax.random.split(rs.key)
-        (params, opt_state), metrics = jax.lax.scan(
-            epoch, (rs.params, rs.opt_state), jax.random.split(k_epochs, c.epochs)
+        (params, opt_state, norms), metrics = jax.lax.scan(
+            epoch, (rs.params, rs.opt_state, rs.value_norms), jax.random.split(k_epochs, c.epochs)
         )
         metrics = jax.tree.map(jnp.mean, metrics)
         metrics.update(rollout_stats)
         metrics.update(weights)
         metrics.update({f"coef/{k}": v for k, v in vars(coef).items()})
-        rs = rs.replace(params=params, opt_state=opt_state, update=rs.update + 1, key=key)
+        rs = rs.replace(params=params, opt_state=opt_state, value_norms=norms,
+                        update=rs.update + 1, key=key)
         return rs, metrics
+
+    def _reference_popart(self, params, mb, norms):
+        """The authors' PopArt step inside one value-loss call, per critic: the moments move
+        with the minibatch's raw returns, the loss's target is normalised with the new
+        moments, and the (frozen) head is rescaled, to be put in place after the step (the
+        values of this step were computed with the old head). Returns ``(mb, heads, norms)``."""
+        c = self.config
+        valid = mb["valid"][..., None]
+        targets, heads, new_norms = [], [], []
+        for i, t in enumerate(mb["targets"]):
+            head, stats = adv_lib.reference_popart_update(
+                params.critics[i]["params"]["head"], norms[i], t["target"], valid,
+                c.popart_beta)
+            targets.append({**t, "target": adv_lib.normalize(stats, t["target"], c.value_norm)})
+            heads.append(head)
+            new_norms.append(stats)
+        return {**mb, "targets": targets}, heads, tuple(new_norms)
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, rs: RunnerState, key):
-        """Deterministic episodes of every actor in fresh environments (reference 3.6):
+        """Deterministic episodes of every actor in fresh environments, as the authors' evaluation:
         ``eval_envs`` envs, ``eval_steps`` steps, GRU from zero, common random numbers for
         all actors. Returns team return per episode and mean individual reward per step."""
         c = self.config
@@ -700,3 +735,8 @@ def make_train(config: TrainConfig, env=None, env_params=None) -> Trainer:
     ``env`` (an :class:`envs.MultiAgentEnv`, with ``env_params`` or its defaults) replaces the
     registered scenario ``config.scenario``, e.g. a test-only or user-defined environment."""
     return Trainer(config, env, env_params)
+
+
+def _with_head(critic_params: dict, head: dict) -> dict:
+    return {"params": {**critic_params["params"], "head": head}}
+

@@ -308,6 +308,70 @@ def test_popart_rescale_preserves_unnormalised_outputs():
     np.testing.assert_allclose(after, before, rtol=1e-4, atol=1e-4)
 
 
+class _AuthorsPopArt:
+    """NumPy transcription of the rule the authors' ``PopArt.update`` follows, written from
+    its arithmetic: moments in place, ``stddev`` stored (1 at first), the head rescaled by
+    the stored std, and the bias's mean term zero because ``old_mean`` is the same tensor as
+    the updated mean."""
+
+    def __init__(self, kernel, bias, beta):
+        self.w, self.b, self.beta = np.array(kernel, np.float64), np.array(bias, np.float64), beta
+        self.mean = self.mean_sq = self.debias = 0.0
+        self.stddev = 1.0
+
+    def update(self, x):
+        old_stddev = self.stddev
+        self.mean = self.beta * self.mean + (1 - self.beta) * np.mean(x)
+        self.mean_sq = self.beta * self.mean_sq + (1 - self.beta) * np.mean(np.square(x))
+        self.debias = self.beta * self.debias + (1 - self.beta)
+        self.stddev = max(np.sqrt(self.mean_sq - self.mean**2), 1e-4)
+        old_mean = self.mean  # aliased: the updated tensor
+        self.w = self.w * old_stddev / self.stddev
+        self.b = (old_stddev * self.b + old_mean - self.mean) / self.stddev
+
+
+def test_reference_popart_update_matches_the_authors_rule():
+    rng = np.random.default_rng(3)
+    kernel, bias = rng.normal(size=(4, 1)), rng.normal(size=(1,))
+    ref = _AuthorsPopArt(kernel, bias, beta=0.9)
+    head = {"kernel": jnp.asarray(kernel, jnp.float32), "bias": jnp.asarray(bias, jnp.float32)}
+    stats = adv_lib.ValueNorm.create()
+    for loc, scale in [(5.0, 2.0), (-3.0, 4.0), (10.0, 0.5)]:
+        x = rng.normal(loc, scale, 32)
+        ref.update(x)
+        head, stats = adv_lib.reference_popart_update(head, stats, jnp.asarray(x, jnp.float32),
+                                                      1.0, 0.9)
+        np.testing.assert_allclose(head["kernel"], ref.w, rtol=1e-4)
+        np.testing.assert_allclose(head["bias"], ref.b, rtol=1e-4)
+        np.testing.assert_allclose([stats.mean, stats.mean_sq, stats.debias],
+                                   [ref.mean, ref.mean_sq, ref.debias], rtol=1e-5)
+    # normalising still uses the debiased moments
+    mean, std = stats.moments()
+    np.testing.assert_allclose(mean, ref.mean / ref.debias, rtol=1e-5)
+
+
+def test_reference_popart_head_is_only_rescaled_in_training():
+    """With the authors' PopArt the optimiser never moves the value heads: after training,
+    each head is its initial value times sd_0 / sd_final = 1 / (stored std) (the rescales
+    telescope), while the trunk has learned."""
+    from irat_jax import make_train, preset
+
+    config = preset("spread", value_norm="popart_reference", n_envs=2, rollout_len=10,
+                    epochs=2, eval_every=2, total_steps=80, eval_envs=2, eval_steps=10,
+                    chunk_len=5)
+    trainer = make_train(config)
+    rs0 = trainer.init(jax.random.key(0))
+    rs, _ = jax.jit(trainer.train)(jax.random.key(0))
+    for c0, c1, stats in zip(rs0.params.critics, rs.params.critics, rs.value_norms,
+                             strict=True):
+        sd = float(adv_lib._stored_std(stats))
+        for name in ("kernel", "bias"):
+            np.testing.assert_allclose(c1["params"]["head"][name],
+                                       np.asarray(c0["params"]["head"][name]) / sd, rtol=1e-4)
+        trunk0, trunk1 = (jax.tree.leaves(c["params"]["Trunk_0"]) for c in (c0, c1))
+        assert any(not np.allclose(a, b) for a, b in zip(trunk0, trunk1, strict=True))
+
+
 # ------------------------------------------------------------------------------ PCGrad
 def test_pcgrad_hand_worked():
     g1 = {"w": jnp.array([1.0, 0.0])}

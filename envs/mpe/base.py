@@ -20,7 +20,7 @@ from envs.mpe import physics
 
 @struct.dataclass
 class ParticleParams:
-    """World constants (reference core.py L125-131) and the episode limit."""
+    """World constants (the authors' multiagent/core.py World defaults) and the episode limit."""
 
     dt: float = 0.1
     damping: float = 0.25

@@ -1,6 +1,6 @@
 """Particle-world physics (the MPE core), vectorised over entities.
 
-Follows the MPE core that the IRAT authors forked (reference section 1.0):
+Follows the MPE core that the IRAT authors forked (github.com/MDrW/ICML2022-IRAT):
 
 * contact force for every pair of colliding entities of which at least one is movable,
   ``F = c * (dp / |dp|) * k * log(1 + exp(-(|dp| - (r_a + r_b)) / k))``, split by the mass
