@@ -27,7 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from experiments import compare, plots, runfolder, stats
+from experiments import aggregate, compare, plots, runfolder, stats
 from irat_jax import ABLATIONS, BASELINES
 from irat_jax.config import VARIANTS
 
@@ -63,6 +63,8 @@ def redraw(folder: Path, smooth: int = 1) -> int:
         print(f"error: --figures {folder}: not a folder", file=sys.stderr)
         return 2
     n = 0
+    if aggregate.figure(folder, folder / "aggregate.png"):
+        n += 1
     for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
         curves = {}
         for run_dir in _run_dirs(cmp_dir):
@@ -175,6 +177,9 @@ def tables(folder: Path) -> int:
     if not n:
         print(f"error: no result folders under {folder}", file=sys.stderr)
         return 2
+    summary = aggregate.table(folder)
+    if summary:
+        print(summary)
     return 0
 
 

@@ -350,6 +350,7 @@ def test_reference_popart_update_matches_the_authors_rule():
     np.testing.assert_allclose(mean, ref.mean / ref.debias, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_reference_popart_head_is_only_rescaled_in_training():
     """With the authors' PopArt the optimiser never moves the value heads: after training,
     each head is its initial value times sd_0 / sd_final = 1 / (stored std) (the rescales

@@ -1,0 +1,177 @@
+"""The aggregate across scenarios (issue 13), in the manner of rliable (Agarwal et al. 2021):
+for IRAT against each baseline, the probability of improvement, and per method the
+interquartile mean (IQM) of the normalised final team return, each with a stratified
+bootstrap 95% interval.
+
+* Final team return of a run: its mean team return (pi_T) over the evaluations of the last
+  tenth of the run, as in the tables.
+* Normalised per scenario by min-max over every run of every method in that scenario, so
+  that each scenario weighs the same; 0 is the worst run there, 1 the best.
+* IQM: the mean of the middle 50% of all normalised runs, pooled over scenarios
+  (``scipy.stats.trim_mean(x, 0.25)``).
+* Probability of improvement ``P(X > Y)``: per scenario the fraction of (IRAT run, baseline
+  run) pairs where IRAT's final return is higher, ties counting half, averaged over the
+  scenarios.
+* Stratified bootstrap: ``scipy.stats.bootstrap`` resamples the runs of every (scenario,
+  method) with replacement, independently of each other (``paired=False``), 2,000 times,
+  percentile intervals, a fixed seed.
+
+rliable itself is not used: its ``arch`` dependency does not import with pandas 3.
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+from experiments import runfolder
+
+REPS = 2000
+
+
+def final_returns(cmp_dir: Path) -> dict[str, np.ndarray]:
+    """``{method: [seeds]}``: each run's mean team return over the last tenth."""
+    out = {}
+    for run_dir in sorted(p for p in cmp_dir.iterdir() if _complete(p)):
+        x, ev = runfolder.read_curves(run_dir, ("eval/team_return",))
+        last = x > 0.9 * x[-1]
+        out[run_dir.name] = ev["eval/team_return"][:, last].mean(1)
+    return out
+
+
+def _complete(run_dir: Path) -> bool:
+    """A finished run: its summary.json says complete (a run in progress is left out)."""
+    path = run_dir / "summary.json"
+    return path.exists() and json.loads(path.read_text()).get("status") == "complete"
+
+
+def normalise(scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Min-max over every run of every method of one scenario."""
+    allv = np.concatenate(list(scores.values()))
+    lo, hi = allv.min(), allv.max()
+    span = hi - lo if hi > lo else 1.0
+    return {m: (v - lo) / span for m, v in scores.items()}
+
+
+def iqm(x) -> float:
+    from scipy.stats import trim_mean
+
+    return float(trim_mean(np.asarray(x, np.float64), 0.25))
+
+
+def probability_of_improvement(xs: list, ys: list) -> float:
+    """``P(X > Y)`` averaged over scenarios: ``xs[t]``, ``ys[t]`` are scenario t's runs."""
+    per_task = []
+    for x, y in zip(xs, ys, strict=True):
+        x, y = np.asarray(x)[:, None], np.asarray(y)[None, :]
+        per_task.append(np.mean((x > y) + 0.5 * (x == y)))
+    return float(np.mean(per_task))
+
+
+def _interval(samples: list, statistic, confidence=0.95):
+    from scipy.stats import bootstrap
+
+    res = bootstrap(tuple(np.asarray(s, np.float64) for s in samples), statistic,
+                    paired=False, vectorized=False, n_resamples=REPS,
+                    confidence_level=confidence, method="percentile",
+                    rng=np.random.default_rng(0))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def iqm_interval(tasks: list) -> tuple[float, float, float]:
+    """IQM of the runs pooled over ``tasks`` (one array per scenario), and its stratified
+    bootstrap interval."""
+    point = iqm(np.concatenate(tasks))
+    low, high = _interval(tasks, lambda *t: iqm(np.concatenate(t)))
+    return point, low, high
+
+
+def poi_interval(xs: list, ys: list) -> tuple[float, float, float]:
+    t = len(xs)
+    point = probability_of_improvement(xs, ys)
+    low, high = _interval(list(xs) + list(ys),
+                          lambda *s: probability_of_improvement(s[:t], s[t:]))
+    return point, low, high
+
+
+def collect(folder: Path, reference: str = "irat"):
+    """The comparison folders of ``folder`` that hold ``reference`` and another baseline, at
+    the budget most of them share: ``(scenarios, {method: [normalised final returns per
+    scenario]})``, for the baselines that every one of those scenarios has. Ablation folders
+    and runs of another budget are left out, never mixed in."""
+    from irat_jax.config import BASELINES
+
+    found = {}
+    for cmp_dir in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
+        runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and _complete(p)]
+        if reference not in {p.name for p in runs} or len(runs) < 2:
+            continue
+        budget = int(runfolder.read_curves(cmp_dir / reference, ())[0][-1])
+        found.setdefault(budget, []).append(cmp_dir)
+    if not found:
+        return [], {}
+    dirs = max(found.values(), key=len)
+    tasks = {d.name: normalise({m: v for m, v in final_returns(d).items() if m in BASELINES})
+             for d in dirs}
+    methods = [m for m in BASELINES if all(m in t for t in tasks.values())]
+    return list(tasks), {m: [tasks[s][m] for s in tasks] for m in methods}
+
+
+def table(folder: Path, reference: str = "irat") -> str | None:
+    """The aggregate as markdown, or None if ``folder`` has no comparison with IRAT."""
+    scenarios, by_method = collect(folder, reference)
+    if not by_method or len(by_method) < 2:
+        return None
+    lines = [f"## Aggregate over {len(scenarios)} scenario(s): {', '.join(scenarios)}",
+             "",
+             f"Normalised final team return (min-max per scenario over every run), "
+             f"stratified bootstrap 95% intervals, {REPS:,} resamples.",
+             "",
+             f"| method | IQM | P({reference} > method) |", "|---|---|---|"]
+    for m, tasks in by_method.items():
+        q, lo, hi = iqm_interval(tasks)
+        cell = "-"
+        if m != reference:
+            p, plo, phi = poi_interval(by_method[reference], tasks)
+            cell = f"{p:.2f} [{plo:.2f}, {phi:.2f}]"
+        lines.append(f"| {m} | {q:.2f} [{lo:.2f}, {hi:.2f}] | {cell} |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(folder: Path, path: Path, reference: str = "irat") -> bool:
+    """IQM per method and P(reference > baseline), with their intervals, as one figure."""
+    scenarios, by_method = collect(folder, reference)
+    if len(by_method) < 2:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = list(by_method)
+    iq = [iqm_interval(by_method[m]) for m in methods]
+    others = [m for m in methods if m != reference]
+    pi = [poi_interval(by_method[reference], by_method[m]) for m in others]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 0.45 * len(methods) + 1.8))
+    for ax, names, vals, xlabel in ((a, methods, iq, "IQM of normalised final team return"),
+                                    (b, others, pi, f"P({reference} > baseline)")):
+        y = np.arange(len(names))
+        pts = np.array([v[0] for v in vals])
+        err = np.array([[v[0] - v[1] for v in vals], [v[2] - v[0] for v in vals]])
+        ax.errorbar(pts, y, xerr=err, fmt="o", capsize=3)
+        ax.set_yticks(y, names)
+        ax.set_xlabel(xlabel)
+        ax.set_xlim(-0.05, 1.05)
+    b.axvline(0.5, color="grey", lw=0.8, ls="--")
+    a.invert_yaxis()
+    b.invert_yaxis()
+    title = f"{len(scenarios)} scenario(s): {', '.join(scenarios)}"
+    fig.suptitle(textwrap.fill(title, 110) + "\nstratified bootstrap 95% intervals",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True

@@ -1,0 +1,40 @@
+"""The aggregate across scenarios: probability of improvement and IQM against hand-worked
+values, and the stratified bootstrap's intervals as properties (they hold the point estimate,
+stay in [0, 1], and collapse when every resample gives the same value)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiments import aggregate
+
+
+def test_probability_of_improvement_by_hand():
+    # scenario 1: pairs (1,0) (1,3) (2,0) (2,3) -> wins 1, 0, 1, 0 = 0.5
+    # scenario 2: (5,5) tie = 0.5, (5,4) win -> 0.75;  mean over scenarios 0.625
+    p = aggregate.probability_of_improvement([[1, 2], [5]], [[0, 3], [5, 4]])
+    assert p == pytest.approx(0.625)
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    assert aggregate.iqm(np.arange(1, 9)) == pytest.approx((3 + 4 + 5 + 6) / 4)
+
+
+def test_normalise_is_min_max_over_all_methods_of_a_scenario():
+    out = aggregate.normalise({"a": np.array([2.0, 4.0]), "b": np.array([6.0])})
+    np.testing.assert_allclose(out["a"], [0.0, 0.5])
+    np.testing.assert_allclose(out["b"], [1.0])
+
+
+def test_intervals_hold_the_estimate_and_stay_in_range():
+    rng = np.random.default_rng(0)
+    xs = [rng.random(5), rng.random(4)]
+    ys = [rng.random(5) * 0.8, rng.random(4) * 0.8]
+    p, lo, hi = aggregate.poi_interval(xs, ys)
+    assert 0.0 <= lo <= p <= hi <= 1.0 and hi > lo
+    q, lo, hi = aggregate.iqm_interval(xs)
+    assert 0.0 <= lo <= q <= hi <= 1.0
+    # IRAT above every baseline run in every scenario: every resample gives 1
+    p, lo, hi = aggregate.poi_interval([np.array([2.0, 3.0])], [np.array([0.0, 1.0])])
+    assert (p, lo, hi) == (1.0, 1.0, 1.0)
