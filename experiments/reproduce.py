@@ -1,7 +1,7 @@
 """The paper's MPE comparisons in one command, and the figures re-drawn from result folders.
 
     python -m experiments.reproduce --budget cpu  --out docs/results     # what fits a 2-core CPU
-    python -m experiments.reproduce --budget paper --out runs/paper      # 2M steps (a GPU)
+    python -m experiments.reproduce --budget paper --out runs/paper      # the paper's budgets
     python -m experiments.reproduce --figures docs/results               # re-draw, no training
     python -m experiments.reproduce --tables docs/results                # the result tables
 
@@ -29,9 +29,10 @@ import numpy as np
 
 from experiments import aggregate, compare, plots, runfolder, stats
 from irat_jax import ABLATIONS, BASELINES
-from irat_jax.config import VARIANTS
+from irat_jax.config import VARIANTS, check_problem, preset
 
-BUDGETS = {"paper": 2_000_000, "cpu": 500_000, "smoke": 20_000}
+# env steps per run; "paper": each preset's own budget (2M for MPE, 6M for Multiwalker)
+BUDGETS = {"paper": None, "cpu": 500_000, "smoke": 20_000}
 SCENARIOS = ("predator_prey", "spread", "attack")
 # The two panels of the paper's figure 3: the clip terms, and the KL terms.
 ABLATION_PANELS = {"clip-terms": ("kl", "klicp", "kltcp", "irat"),
@@ -187,7 +188,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.reproduce", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--budget", default="cpu", choices=BUDGETS,
-                    help="env steps per run: paper 2M, cpu 500k, smoke 20k (default: %(default)s)")
+                    help="env steps per run: paper = the paper's own (2M MPE, 6M Multiwalker), "
+                         "cpu 500k, smoke 20k (default: %(default)s)")
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--actions", default="continuous", help="continuous,discrete")
@@ -219,11 +221,20 @@ def main(argv=None) -> int:
         return redraw(Path(args.figures), args.smooth)
     steps = BUDGETS[args.budget]
     fuse = args.fuse == "yes" or (args.fuse == "auto" and jax.default_backend() != "cpu")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     actions = [a.strip() for a in args.actions.split(",") if a.strip()]
+    try:  # every scenario/action pair checked before anything is written
+        for scenario in scenarios:
+            for action in actions:
+                check_problem(scenario, action)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     for name, scenario, action, methods in jobs(scenarios, actions, not args.no_ablations):
+        if args.budget == "paper":  # the paper's own budget: 2M for MPE, 6M for Multiwalker
+            steps = preset(scenario, action).total_steps
         argv_c = ["--scenario", scenario, "--action", action, "--methods", methods,
                   "--seeds", str(args.seeds), "--steps", str(steps), "--out", str(out / name),
                   "--variant", args.variant, "--quiet"]

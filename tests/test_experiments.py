@@ -132,6 +132,7 @@ def test_compare_bad_method_list(tmp_path, capsys):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow  # a training run, a checkpoint and a rendered episode
 def test_render_writes_a_gif(finished, tmp_path):
     gif = tmp_path / "episode.gif"
     assert render.main([str(finished), "--out", str(gif), "--steps", "5"]) == 0
@@ -195,6 +196,7 @@ def test_sweep_rejects_fields_outside_the_program():
         sweep("spread", "irat", grid={"method": ["ir"]})
 
 
+@pytest.mark.slow  # a kernel and a compiled sweep
 def test_sweep_notebook_executes():
     import nbformat
     from nbclient import NotebookClient
@@ -218,19 +220,6 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
     for m in ("ir", "tr"):
         assert len(read_csv(out / m / "metrics.csv")) == 2 * 3
 
-    # --fuse: IR and TR share a program, so their 2 x 2 runs train side by side in one; each
-    # run folder holds what the separate program wrote (vmap: float rounding only)
-    fused = tmp_path / "fused"
-    assert compare.main(args[:-1] + [str(fused), "--fuse"]) == 0
-    for m in ("ir", "tr"):
-        a, b = read_csv(out / m / "metrics.csv"), read_csv(fused / m / "metrics.csv")
-        assert [r["seed"] for r in a] == [r["seed"] for r in b]
-        for col in a[0]:
-            x = np.array([float(r[col] or "nan") for r in a])
-            y = np.array([float(r[col] or "nan") for r in b])
-            np.testing.assert_allclose(y, x, rtol=1e-4, atol=1e-5, err_msg=f"{m} {col}")
-        assert json.loads((fused / m / "summary.json").read_text())["runs_in_program"] == 2
-
     # --continue: a stopped sweep keeps its finished methods and resumes the others
     cont = tmp_path / "cont"
     shutil.copytree(out / "ir", cont / "ir")
@@ -247,10 +236,29 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
     (cont / "curves.png").unlink()
 
     # the figures re-drawn from the run folders alone
-    for cmp_dir in (out, fused):
-        (cmp_dir / "curves.png").unlink()
+    (out / "curves.png").unlink()
     assert reproduce.main(["--figures", str(tmp_path)]) == 0
-    assert (out / "curves.png").stat().st_size > 0 and (fused / "curves.png").stat().st_size > 0
+    assert (out / "curves.png").stat().st_size > 0
+
+
+@pytest.mark.slow  # two more compiled programs
+def test_compare_fuse_equals_separate_programs(tmp_path):
+    """--fuse: IR and TR share a program, so their 2 x 2 runs train side by side in one; each
+    run folder holds what the separate program wrote (vmap: float rounding only)."""
+    args = ["--scenario", "attack", "--methods", "ir,tr", "--steps", "200", "--eval-every", "2",
+            "--seeds", "2", "--set", "n_envs=2", "--set", "epochs=1", "--set", "eval_envs=2",
+            "--checkpoint-every", "0", "--quiet", "--out"]
+    out, fused = tmp_path / "cmp", tmp_path / "fused"
+    assert compare.main(args + [str(out)]) == 0
+    assert compare.main(args + [str(fused), "--fuse"]) == 0
+    for m in ("ir", "tr"):
+        a, b = read_csv(out / m / "metrics.csv"), read_csv(fused / m / "metrics.csv")
+        assert [r["seed"] for r in a] == [r["seed"] for r in b]
+        for col in a[0]:
+            x = np.array([float(r[col] or "nan") for r in a])
+            y = np.array([float(r[col] or "nan") for r in b])
+            np.testing.assert_allclose(y, x, rtol=1e-4, atol=1e-5, err_msg=f"{m} {col}")
+        assert json.loads((fused / m / "summary.json").read_text())["runs_in_program"] == 2
 
 
 def test_run_group_rejects_methods_of_different_programs(tmp_path):
@@ -340,3 +348,13 @@ def test_football_folders_get_the_figure4_table_and_panel(tmp_path, capsys):
     assert cells[5:7] == ["2.00 ± 0.00", "1.50 ± 0.00"]
     assert reproduce.main(["--figures", str(tmp_path)]) == 0
     assert (tmp_path / "football" / "curves-figure4.png").stat().st_size > 0
+
+
+def test_reproduce_checks_scenarios_before_writing(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert reproduce.main(["--scenarios", "spread,nowhere", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown scenario 'nowhere'; valid scenarios:" in err and err.count("\n") == 1
+    assert reproduce.main(["--scenarios", "multiwalker", "--actions", "discrete",
+                           "--out", str(out)]) == 2
+    assert not out.exists()

@@ -348,8 +348,8 @@ def _rollout(key, n=50):
 
 def test_determinism_and_vmap_equivalence():
     keys = jax.random.split(jax.random.key(11), 3)
-    batched = jax.jit(jax.vmap(_rollout))(keys)
-    again = jax.jit(jax.vmap(_rollout))(keys)
+    batched_fn = jax.jit(jax.vmap(_rollout))
+    batched, again = batched_fn(keys), batched_fn(keys)
     one = [jax.jit(_rollout)(k) for k in keys]
     for i in range(3):
         for b, a, o in zip(batched, again, one[i], strict=True):

@@ -56,8 +56,11 @@ def test_same_key_bitwise_identical(irat):
 
 def test_vmap_equals_one_seed_at_a_time(irat):
     _, trainer, train = irat
+    from irat_jax.parallel import train_many
+
     keys = jax.random.split(jax.random.key(7), 3)
-    _, batched = jax.jit(jax.vmap(trainer.train))(keys)
+    # the GPU layout: the seeds vmapped inside one device
+    _, batched = train_many(trainer, keys, devices=jax.devices()[:1], layout="vmap")
     for i in range(3):
         _, single = train(keys[i])
         for (path, b), s in zip(jax.tree_util.tree_leaves_with_path(batched),
@@ -174,7 +177,8 @@ def test_single_critic_methods_differ_only_in_reward(single_critic):
     [
         ("spread", "discrete", "irat", {"chunk_len": 0, "value_norm": "running"}),
         ("predator_prey", "continuous", "ir",
-         {"bootstrap_truncation": True, "activation": "relu", "log_std": "learned"}),
+         {"bootstrap_truncation": True, "activation": "relu", "log_std": "learned",
+          "value_norm": "popart_reference"}),
         ("attack", "continuous", "irat", {"sigma_clip": "zero_to_xi", "kl_reduction": "mean",
                                           "value_norm": "none", "n_minibatches": 2}),
     ],
@@ -301,8 +305,8 @@ SHARDED = textwrap.dedent("""
 
 
 def test_layouts_agree_and_auto_picks_map_on_cpu(irat):
-    """Seeds looped (``lax.map``, the CPU layout) or vmapped (the GPU layout) inside a device
-    give each seed's own run: the looped one bitwise, the vmapped one up to float rounding."""
+    """Seeds looped (``lax.map``, the CPU layout) inside a device give each seed's own run,
+    bitwise (the vmapped layout: test_vmap_equals_one_seed_at_a_time)."""
     from irat_jax.parallel import resolve_layout, train_many
 
     config, trainer, train = irat
@@ -312,15 +316,13 @@ def test_layouts_agree_and_auto_picks_map_on_cpu(irat):
     keys = jax.random.split(jax.random.key(5), 2)
     one = jax.devices()[:1]
     _, looped = train_many(trainer, keys, devices=one, layout="map")
-    _, vmapped = train_many(trainer, keys, devices=one, layout="vmap")
     for i in range(2):
         alone = train(keys[i])[1]
-        for a, b, c in zip(jax.tree.leaves(looped), jax.tree.leaves(vmapped),
-                           jax.tree.leaves(alone), strict=True):
+        for a, c in zip(jax.tree.leaves(looped), jax.tree.leaves(alone), strict=True):
             np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(c))
-            np.testing.assert_allclose(np.asarray(b)[i], np.asarray(c), rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow  # a 4-device subprocess; the 2-device layouts test stays in the default suite
 def test_seeds_sharded_over_four_devices_match_one_device():
     # the session's XLA flags, with 4 host devices in place of the count that importing
     # experiments may have set
