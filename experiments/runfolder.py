@@ -10,7 +10,6 @@ import json
 import os
 import shutil
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import jax
@@ -45,7 +44,7 @@ def write_summary(out: Path, summary: dict):
 
 def write_config(out: Path, config: TrainConfig, seeds: list[int], label: str, devices):
     atomic_write(out / "config.json", json.dumps(
-        {"config": asdict(config), "seeds": seeds, "label": label,
+        {"config": config.to_dict(), "seeds": seeds, "label": label,
          "devices": [str(d) for d in devices], "versions": versions()},
         indent=2, default=str))
 

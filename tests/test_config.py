@@ -59,7 +59,7 @@ def test_scaled_schedules_reach_hyper():
 def test_config_round_trips_through_json_and_reads_old_folders():
     c = preset("attack", "discrete", "pcgrad", variant="reference",
                env_overrides=(("max_steps", 30),), **{"xi.end": 0.25})
-    saved = json.loads(json.dumps(dataclasses.asdict(c)))
+    saved = json.loads(json.dumps(c.to_dict()))
     assert TrainConfig.from_dict(saved) == c
     # a folder written before schedules were values: flat start/end/updates names
     old = {k: v for k, v in saved.items() if k not in cfg.SCHEDULES}
