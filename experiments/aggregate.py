@@ -72,8 +72,11 @@ def probability_of_improvement(xs: list, ys: list) -> float:
 
 
 def _interval(samples: list, statistic, confidence=0.95):
+    """Stratified bootstrap interval; NaN when a group has fewer than 2 runs."""
     from scipy.stats import bootstrap
 
+    if min(len(x) for x in samples) < 2:
+        return float("nan"), float("nan")
     res = bootstrap(tuple(np.asarray(s, np.float64) for s in samples), statistic,
                     paired=False, vectorized=False, n_resamples=REPS,
                     confidence_level=confidence, method="percentile",
@@ -100,23 +103,31 @@ def poi_interval(xs: list, ys: list) -> tuple[float, float, float]:
 def collect(folder: Path, reference: str = "irat"):
     """The comparison folders of ``folder`` that hold ``reference`` and another baseline, at
     the budget most of them share: ``(scenarios, {method: [normalised final returns per
-    scenario]})``, for the baselines that every one of those scenarios has. Ablation folders
-    and runs of another budget are left out, never mixed in."""
+    scenario]})``, for the baselines that every one of those scenarios has at that budget,
+    normalised over those methods only. Ablation folders and runs of another budget are left
+    out, never mixed in."""
     from irat_jax.config import BASELINES
 
-    found = {}
+    def budget(run_dir):
+        return int(runfolder.read_curves(run_dir, ())[0][-1])
+
+    found = {}  # budget -> {folder: [methods finished at that budget]}
     for cmp_dir in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
         runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and _complete(p)]
-        if reference not in {p.name for p in runs} or len(runs) < 2:
+        if reference not in {p.name for p in runs}:
             continue
-        budget = int(runfolder.read_curves(cmp_dir / reference, ())[0][-1])
-        found.setdefault(budget, []).append(cmp_dir)
+        b = budget(cmp_dir / reference)
+        same = [p.name for p in runs if budget(p) == b]
+        if len(same) > 1:
+            found.setdefault(b, {})[cmp_dir] = same
     if not found:
         return [], {}
     dirs = max(found.values(), key=len)
-    tasks = {d.name: normalise({m: v for m, v in final_returns(d).items() if m in BASELINES})
-             for d in dirs}
-    methods = [m for m in BASELINES if all(m in t for t in tasks.values())]
+    methods = [m for m in BASELINES if all(m in ms for ms in dirs.values())]
+    tasks = {}
+    for d in dirs:
+        scores = final_returns(d)
+        tasks[d.name] = normalise({m: scores[m] for m in methods})
     return list(tasks), {m: [tasks[s][m] for s in tasks] for m in methods}
 
 

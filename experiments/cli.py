@@ -41,7 +41,10 @@ def parse_value(path: str, text: str):
             return tuple(tuple(x) if isinstance(x, list) else x for x in json.loads(text))
         if kind is cfg.Schedule:
             start, end, updates = (x.strip() for x in text.split(","))
-            return cfg.Schedule(float(start), float(end), int(updates))
+            n = float(updates)
+            if not n.is_integer():
+                raise ValueError(updates)
+            return cfg.Schedule(float(start), float(end), int(n))
         return text
     except (ValueError, TypeError, json.JSONDecodeError):
         shape = "START,END,UPDATES" if kind is cfg.Schedule else kind.__name__
@@ -105,8 +108,11 @@ def _fit_eval_interval(scenario, method, action, variant, overrides) -> dict:
     """``{"eval_every": n}`` when ``--steps`` is shorter than one of the preset's evaluation
     intervals (football's is 488 updates): five evaluations over the run instead, said on
     stderr. Empty otherwise."""
-    base = preset(scenario, action, method, variant=variant,
-                  **{k: v for k, v in overrides.items() if k != "total_steps"})
+    try:
+        base = preset(scenario, action, method, variant=variant,
+                      **{k: v for k, v in overrides.items() if k != "total_steps"})
+    except ValueError:  # invalid without the new budget; the real config says what is wrong
+        return {}
     updates = overrides["total_steps"] // base.steps_per_update
     if updates >= base.eval_every or updates < 1:
         return {}

@@ -55,6 +55,13 @@ def setting_config(scenario, method, action, steps, setting, extra=None):
                             None, "paper", {**(extra or {}), **cli.parse_sets(SETTINGS[setting])})
 
 
+def _seeds(run_dir: Path) -> list[int]:
+    """The seeds of a run folder, in the order of its curves (metrics.csv's seed column)."""
+    import csv
+
+    return sorted({int(r["seed"]) for r in csv.DictReader((run_dir / "metrics.csv").open())})
+
+
 def last_tenth(run_dir: Path) -> np.ndarray:
     """Each seed's mean team return (pi_T) over the evaluations of the last tenth."""
     x, ev = runfolder.read_curves(run_dir, ("eval/team_return",))
@@ -72,16 +79,19 @@ def table(folder: Path) -> str:
             continue
         for run_dir in sorted(p for p in cmp_dir.iterdir() if (p / "metrics.csv").exists()):
             x, _ = runfolder.read_curves(run_dir, ())
-            v = last_tenth(run_dir)
+            v, seeds = last_tenth(run_dir), _seeds(run_dir)
             if setting == "paper":
-                base[run_dir.name] = v
-            rows.append((setting, run_dir.name, int(x[-1]), v))
-    for setting, method, steps, v in rows:
+                base[run_dir.name] = (v, seeds)
+            rows.append((setting, run_dir.name, int(x[-1]), v, seeds))
+    for setting, method, steps, v, seeds in rows:
         m, ci = stats.mean_ci(v)
         change = "-"
         if setting != "paper" and method in base:
-            d, dci = stats.mean_ci(v - base[method]) if len(v) == len(base[method]) else (
-                float(v.mean() - base[method].mean()), float("nan"))
+            b, b_seeds = base[method]
+            if seeds == b_seeds:  # the same seeds: a paired difference
+                d, dci = stats.mean_ci(v - b)
+            else:
+                d, dci = float(v.mean() - b.mean()), float("nan")
             change = f"{d:+.2f} ± {dci:.2f}"
         lines.append(f"| {setting} | {method} | {steps:,} | {len(v)} | {m:.2f} ± {ci:.2f} | "
                      f"{change} |")

@@ -322,8 +322,14 @@ class TrainConfig:
         base = cls()
         for name in SCHEDULES:
             parts = dict(dataclasses.asdict(getattr(base, name)))
-            if isinstance(values.get(name), dict):
-                parts.update(values[name])
+            given = values.get(name)
+            if isinstance(given, Schedule):
+                given = dataclasses.asdict(given)
+            if isinstance(given, dict):
+                parts.update(given)
+            elif given is not None:
+                raise ValueError(f"{name} must be a Schedule or a dict of {SCHEDULE_PARTS}, "
+                                 f"got {given!r}")
             for part in SCHEDULE_PARTS:
                 legacy = values.pop(f"{name}_{part}", None)
                 if legacy is not None:

@@ -601,10 +601,13 @@ class Trainer:
                 if self.reference_popart:
                     mb, heads, norms = self._reference_popart(params, mb, norms)
                 grads, metrics = self._grads(params, mb, coef, hyper)
-                grads, actor_norm, critic_norms = self._clip_grads(grads)
-                if self.reference_popart:  # the head is not among the optimiser's parameters
+                if self.reference_popart:
+                    # the head is neither among the optimiser's parameters nor in the clip
+                    # norm: the live head their clip sees was made by PopArt.update after
+                    # the forward pass, so it has no gradient
                     grads = grads.replace(critics=tuple(_with_head(g, jax.tree.map(
                         jnp.zeros_like, g["params"]["head"])) for g in grads.critics))
+                grads, actor_norm, critic_norms = self._clip_grads(grads)
                 updates, opt_state = self.optimizer.update(grads, opt_state, params)
                 params = jax.tree.map(lambda p, u: p - hyper.lr * u, params, updates)
                 if self.reference_popart:

@@ -38,3 +38,8 @@ def test_intervals_hold_the_estimate_and_stay_in_range():
     # IRAT above every baseline run in every scenario: every resample gives 1
     p, lo, hi = aggregate.poi_interval([np.array([2.0, 3.0])], [np.array([0.0, 1.0])])
     assert (p, lo, hi) == (1.0, 1.0, 1.0)
+
+
+def test_one_run_gives_no_interval_rather_than_an_error():
+    p, lo, hi = aggregate.poi_interval([np.array([2.0])], [np.array([0.0, 1.0])])
+    assert p == 1.0 and np.isnan(lo) and np.isnan(hi)

@@ -72,8 +72,8 @@ def test_config_round_trips_through_json_and_reads_old_folders():
 @pytest.mark.parametrize("path, text, value", [
     ("lr", "1e-3", 1e-3), ("epochs", "4", 4), ("same_init", "false", False),
     ("xi.end", "0.3", 0.3), ("xi.updates", "500", 500),
-    ("xi", "3,0.5,100", Schedule(3.0, 0.5, 100)), ("env_overrides", '[["max_steps", 5]]',
-                                                   (("max_steps", 5),)),
+    ("xi", "3,0.5,100", Schedule(3.0, 0.5, 100)), ("xi", "3,0.5,1e4", Schedule(3.0, 0.5, 10_000)),
+    ("env_overrides", '[["max_steps", 5]]', (("max_steps", 5),)),
 ])
 def test_set_values_are_parsed_as_the_declared_type(path, text, value):
     from experiments.cli import parse_value
@@ -85,3 +85,18 @@ def test_set_values_are_parsed_as_the_declared_type(path, text, value):
 def test_unknown_names_list_the_valid_ones():
     with pytest.raises(ValueError, match=r"unknown config field 'xi\.stop'.*xi\.end"):
         preset("spread", **{"xi.stop": 1.0})
+
+
+def test_from_dict_takes_schedules_and_rejects_other_values():
+    assert TrainConfig.from_dict({"xi": Schedule(1.0, 0.5, 7)}).xi == Schedule(1.0, 0.5, 7)
+    with pytest.raises(ValueError, match="xi must be a Schedule"):
+        TrainConfig.from_dict({"xi": [1.0, 0.5, 7]})
+
+
+def test_a_long_budget_with_large_updates_is_accepted():
+    """The eval-interval fit must not judge --steps against the preset's own budget."""
+    from experiments.cli import build_config
+
+    c = build_config("spread", "irat", None, 50_000_000, None, "paper",
+                     {"n_envs": 200, "rollout_len": 500})
+    assert c.total_steps == 50_000_000 and c.eval_every == 25
