@@ -40,6 +40,7 @@ def main(argv=None) -> int:
                          "non-finite value in one of them stops the whole program; each "
                          "folder keeps its last good checkpoint")
     args = ap.parse_args(argv)
+    argv_used = list(sys.argv[1:] if argv is None else argv)
     try:
         cli.check_seeds(args.seeds, args.checkpoint_every)
         methods = cli.parse_methods(args.methods)
@@ -84,7 +85,9 @@ def main(argv=None) -> int:
             summaries.update(loop.run_group(
                 {m: configs[m] for m in group}, args.seeds, args.seed,
                 {m: out / m for m in group}, resume=resume, quiet=args.quiet,
-                checkpoint_every=args.checkpoint_every, echo=echo))
+                checkpoint_every=args.checkpoint_every, echo=echo,
+                provenance={"variant": args.variant,
+                            "command": ["python", "-m", "experiments.compare", *argv_used]}))
         except loop.NonFiniteError as e:
             print(f"error: {', '.join(group)}: {e}", file=sys.stderr)
             return 1

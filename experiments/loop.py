@@ -57,7 +57,7 @@ class Progress:
 
 def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=False,
         quiet=False, checkpoint_every=1, label=None, echo=print, env=None,
-        max_blocks=None) -> dict:
+        max_blocks=None, provenance=None) -> dict:
     """Train ``n_seeds`` seeds in one program and write the run folder. Returns the summary.
 
     Seeds are ``base_seed, base_seed + 1, ...``; seed ``s`` uses ``jax.random.key(s)``.
@@ -67,12 +67,12 @@ def run(config: TrainConfig, n_seeds: int, base_seed: int, out: Path, *, resume=
     label = label or config.method
     return run_group({label: config}, n_seeds, base_seed, {label: Path(out)}, resume=resume,
                      quiet=quiet, checkpoint_every=checkpoint_every, echo=echo, env=env,
-                     max_blocks=max_blocks)[label]
+                     max_blocks=max_blocks, provenance=provenance)[label]
 
 
 def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume=False,
               quiet=False, checkpoint_every=1, echo=print, env=None,
-              max_blocks=None) -> dict:
+              max_blocks=None, provenance=None) -> dict:
     """Several runs that share one compiled program (``TrainConfig.program_key``: IRAT and
     its ablations, or IR/TR/RS/Transfer), ``n_seeds`` seeds each, trained side by side in one
     vmapped program; each writes its own run folder ``outs[label]``, exactly as :func:`run`
@@ -121,7 +121,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         echo(f"resuming {out} from evaluation block {start_block}/{first.n_evals}")
     else:
         for name in labels:
-            write_config(outs[name], configs[name], seeds, name, devices)
+            write_config(outs[name], configs[name], seeds, name, devices, provenance)
 
     part = lambda tree, name: jax.tree.map(lambda x: x[rows_of[name]], tree)
     progress = Progress(first.n_updates, first.steps_per_update, n_runs, quiet)

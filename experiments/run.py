@@ -59,8 +59,11 @@ def main(argv=None) -> int:
          f"evaluations -> {out}")
     try:
         summary = loop.run(config, n_seeds, base, out, resume=bool(args.resume),
-                             quiet=args.quiet, checkpoint_every=args.checkpoint_every,
-                             echo=echo)
+                           quiet=args.quiet, checkpoint_every=args.checkpoint_every,
+                           echo=echo, provenance={
+                               "variant": args.variant,
+                               "command": ["python", "-m", "experiments.run",
+                                           *(sys.argv[1:] if argv is None else argv)]})
     except cli.UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -42,10 +42,14 @@ def write_summary(out: Path, summary: dict):
     atomic_write(out / "summary.json", json.dumps(summary, indent=2))
 
 
-def write_config(out: Path, config: TrainConfig, seeds: list[int], label: str, devices):
+def write_config(out: Path, config: TrainConfig, seeds: list[int], label: str, devices,
+                 provenance: dict | None = None):
+    """``config.json``: the config, seeds, label, devices, library versions and commit, and
+    ``provenance`` (the commands give the configuration's name, ``variant``, and their
+    arguments)."""
     atomic_write(out / "config.json", json.dumps(
         {"config": config.to_dict(), "seeds": seeds, "label": label,
-         "devices": [str(d) for d in devices], "versions": versions()},
+         "devices": [str(d) for d in devices], "versions": versions(), **(provenance or {})},
         indent=2, default=str))
 
 

@@ -51,6 +51,9 @@ def test_run_writes_every_file(finished):
     assert [int(r["env_steps"]) for r in rows[:4]] == [0, 100, 200, 300]
     saved = json.loads((finished / "config.json").read_text())
     assert saved["config"]["scenario"] == "attack" and saved["config"]["n_envs"] == 2
+    # the configuration's name and the command that made the folder
+    assert saved["variant"] == "paper"
+    assert saved["command"] == ["python", "-m", "experiments.run", *TINY, "--out", str(finished)]
     assert saved["versions"]["jax"] == jax.__version__
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
                           capture_output=True, text=True)
