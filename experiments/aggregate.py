@@ -27,19 +27,21 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import runfolder
+from experiments import runfolder, stats
 
 REPS = 2000
 
 
 def final_returns(cmp_dir: Path) -> dict[str, np.ndarray]:
     """``{method: [seeds]}``: each run's mean team return over the last tenth."""
-    out = {}
-    for run_dir in sorted(p for p in cmp_dir.iterdir() if _complete(p)):
-        x, ev = runfolder.read_curves(run_dir, ("eval/team_return",))
-        last = x > 0.9 * x[-1]
-        out[run_dir.name] = ev["eval/team_return"][:, last].mean(1)
-    return out
+    return {run_dir.name: final_return(run_dir)
+            for run_dir in sorted(p for p in cmp_dir.iterdir() if _complete(p))}
+
+
+def final_return(run_dir: Path) -> np.ndarray:
+    """Each seed's mean team return (pi_T) over the evaluations of the last tenth."""
+    x, ev = runfolder.read_curves(run_dir, ("eval/team_return",))
+    return ev["eval/team_return"][:, stats.last_tenth(x)].mean(1)
 
 
 def _complete(run_dir: Path) -> bool:

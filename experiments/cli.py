@@ -34,21 +34,23 @@ def parse_value(path: str, text: str):
                 return False
             raise ValueError(text)
         if kind is int:
-            return int(float(text)) if float(text).is_integer() else int(text)
+            return _int(text)
         if kind is float:
             return float(text)
         if kind is tuple:
             return tuple(tuple(x) if isinstance(x, list) else x for x in json.loads(text))
         if kind is cfg.Schedule:
             start, end, updates = (x.strip() for x in text.split(","))
-            n = float(updates)
-            if not n.is_integer():
-                raise ValueError(updates)
-            return cfg.Schedule(float(start), float(end), int(n))
+            return cfg.Schedule(float(start), float(end), _int(updates))
         return text
     except (ValueError, TypeError, json.JSONDecodeError):
         shape = "START,END,UPDATES" if kind is cfg.Schedule else kind.__name__
         raise UsageError(f"{path}={text!r} is not a valid {shape}") from None
+
+
+def _int(text: str) -> int:
+    """An integer, also written as a float such as ``1e4``; ``2.5`` is an error."""
+    return int(float(text)) if float(text).is_integer() else int(text)
 
 
 def parse_sets(items) -> dict:

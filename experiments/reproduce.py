@@ -157,9 +157,7 @@ def tables(folder: Path) -> int:
         for run_dir in runs:
             x, ev = runfolder.read_curves(run_dir, cols)
             budgets.add(int(x[-1]))
-            # evaluations after 90% of the run: each one closes a block of training, so at
-            # 500k steps with one every 5k these are the 10 that close the last 50k steps
-            last = x > 0.9 * x[-1]
+            last = stats.last_tenth(x)
             team, team_i, ind = (ev[c] for c in cols)
             digits = 1 if np.abs(team).max() >= 20 else 2
             lines.append(f"| {run_dir.name} | {_pm(team[:, last].mean(1), digits)} | "

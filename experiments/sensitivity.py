@@ -28,9 +28,7 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from experiments import cli, compare, runfolder, stats
+from experiments import aggregate, cli, compare, runfolder, stats
 
 # setting -> --set overrides on top of the paper configuration (departure 4 also quarters
 # the budget, see main)
@@ -62,12 +60,6 @@ def _seeds(run_dir: Path) -> list[int]:
     return sorted({int(r["seed"]) for r in csv.DictReader((run_dir / "metrics.csv").open())})
 
 
-def last_tenth(run_dir: Path) -> np.ndarray:
-    """Each seed's mean team return (pi_T) over the evaluations of the last tenth."""
-    x, ev = runfolder.read_curves(run_dir, ("eval/team_return",))
-    return ev["eval/team_return"][:, x > 0.9 * x[-1]].mean(1)
-
-
 def table(folder: Path) -> str:
     """The markdown table of one scenario's settings, from the run folders alone."""
     rows, base = [], {}
@@ -79,7 +71,7 @@ def table(folder: Path) -> str:
             continue
         for run_dir in sorted(p for p in cmp_dir.iterdir() if (p / "metrics.csv").exists()):
             x, _ = runfolder.read_curves(run_dir, ())
-            v, seeds = last_tenth(run_dir), _seeds(run_dir)
+            v, seeds = aggregate.final_return(run_dir), _seeds(run_dir)
             if setting == "paper":
                 base[run_dir.name] = (v, seeds)
             rows.append((setting, run_dir.name, int(x[-1]), v, seeds))

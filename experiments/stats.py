@@ -7,6 +7,14 @@ import math
 import numpy as np
 
 
+def last_tenth(x):
+    """Mask of the evaluations after 90% of the run (``x``: their env steps). Each closes a
+    block of training, so at 500k steps with one every 5k these are the 10 that close the
+    last 50k steps."""
+    x = np.asarray(x)
+    return x > 0.9 * x[-1]
+
+
 def mean_ci(x) -> tuple[float, float]:
     """Mean and half-width of the 95% Student-t confidence interval across seeds."""
     from scipy.stats import t
