@@ -38,6 +38,26 @@ def _split3(a):
     return a[..., :H], a[..., H : 2 * H], a[..., 2 * H :]
 
 
+def _time_loop(step, carry, xs, reverse=False):
+    """``lax.scan(step, carry, xs, reverse=reverse)`` written as a ``fori_loop`` that indexes
+    the inputs and fills the outputs in place. Under ``vmap`` (the stacked networks) the
+    mapped axis then stays in front, where ``scan`` would move it behind the time axis and
+    back, one transpose per input and output."""
+    length = jax.tree.leaves(xs)[0].shape[0]
+    at = lambda t: jax.tree.map(lambda a: jax.lax.dynamic_index_in_dim(a, t, 0, False), xs)
+    _, y_shape = jax.eval_shape(step, carry, at(0))
+    ys = jax.tree.map(lambda s: jnp.zeros((length,) + s.shape, s.dtype), y_shape)
+
+    def body(i, state):
+        c, ys = state
+        t = length - 1 - i if reverse else i
+        c, y = step(c, at(t))
+        ys = jax.tree.map(lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, t, 0), ys, y)
+        return c, ys
+
+    return jax.lax.fori_loop(0, length, body, (carry, ys))
+
+
 def _gru_forward(w_h, b_h, xs, start, h_reset, h0):
     """The GRU time loop. ``xs`` = the input projections ``(x_r, x_z, x_n)``, each ``[T, B, H]``;
     where ``start [T, B]`` is set, the state is replaced by ``h_reset [T, B, H]`` first.
@@ -57,7 +77,7 @@ def _gru_forward(w_h, b_h, xs, start, h_reset, h0):
         h = (1.0 - z) * n + z * h
         return h, h
 
-    return jax.lax.scan(step, h0, (*xs, start, h_reset))
+    return _time_loop(step, h0, (*xs, start, h_reset))
 
 
 def gru_scan(w_h, b_h, xs, start, h0, h_reset=None):
@@ -94,7 +114,7 @@ def _gru_fwd(w_h, b_h, xs, start, h_reset, h0):
         c_n = (1.0 - z) * (1.0 - n * n)
         return h, (h, hp, c_n * hn * (r * (1.0 - r)), (hp - n) * (z * (1.0 - z)), c_n, c_n * r, z)
 
-    h, (ys, *res) = jax.lax.scan(step, h0, (*xs, start, h_reset))
+    h, (ys, *res) = _time_loop(step, h0, (*xs, start, h_reset))
     return (h, ys), (w_h, start, res)
 
 
@@ -110,7 +130,7 @@ def _gru_bwd(saved, cotangents):
         dh_prev = g * zt + (g * cr) @ wr_t + (g * cz) @ wz_t + (g * chn) @ wn_t
         return jnp.where(st[:, None], 0.0, dh_prev), g
 
-    dh0, g = jax.lax.scan(step, g_h, (g_ys, c_r, c_z, c_hn, z, start), reverse=True)
+    dh0, g = _time_loop(step, g_h, (g_ys, c_r, c_z, c_hn, z, start), reverse=True)
     da_r, da_z, da_n, d_hn = g * c_r, g * c_z, g * c_n, g * c_hn
     dw = lambda d: jnp.einsum("tbh,tbg->hg", hp, d)
     db = lambda d: jnp.sum(d, axis=(0, 1))

@@ -402,18 +402,25 @@ class Trainer:
         return jnp.swapaxes(x.reshape((S, L) + x.shape[1:]), 0, 1)
 
     def _batch(self, traj: Transition, targets):
-        """The rollout as training sequences: every leaf ``[L, S, ...]``.
+        """The rollout as training sequences: every leaf ``[L, S, ...]`` (``per_actor``'s
+        ``[K, L, S, ...]``).
 
         ``reset`` marks the steps where every GRU restarts from a stored state instead of
         carrying its own: episode starts (state zero), the first step of each env's rollout
-        and of each chunk (the state the rollout had there). ``actor_h [L, S, N, K, H]`` and
-        ``critic_h`` (per critic ``[L, S, H]``, or ``[L, S, N, H]`` for local input) hold
-        those states; they are data, as the reference's stored ``rnn_states``."""
+        and of each chunk (the state the rollout had there). ``per_actor["h"] [K, L, S, N, H]``
+        and ``critic_h`` (per critic ``[L, S, H]``, or ``[L, S, N, H]`` for local input) hold
+        those states; they are data, as the reference's stored ``rnn_states``.
+
+        The leaves under ``per_actor`` (old log-probs, distributions, states) put the actor
+        first, so their sequence axis is 2 (:func:`along_sequences`): the loss reads them
+        actor first, and laying them out so once per update keeps the transposes out of the
+        epochs. ``reset_rows [L, S, N]`` is ``reset`` per agent row, for the same reason."""
         c = self.config
         T, E, N, K = c.rollout_len, c.n_envs, self.n_agents, self.K
         rows = lambda x: x.reshape(x.shape[:1] + (E, N) + x.shape[2:])  # [T, E*N, ...]
         actor_last = lambda x: rows(jnp.moveaxis(x, 1, 2))  # [T, K, E*N, ...] -> [T, E, N, K, ...]
         zero_at = lambda start, h: jnp.where(start[..., None], 0.0, h)
+        k_first = lambda x: jnp.moveaxis(x, 3, 0)  # [L, S, N, K, ...] -> [K, L, S, N, ...]
         start_rows = jnp.repeat(traj.start, N, axis=1)  # [T, E*N]
         actor_h = zero_at(start_rows[:, None], traj.actor_h)  # [T, K, E*N, H]
         critic_h = [
@@ -431,22 +438,27 @@ class Trainer:
             "reset": reset,
             "valid": self._sequences(jnp.ones((T, E), jnp.float32)),
             "action": self._sequences(rows(traj.action)),
-            "logp": self._sequences(actor_last(traj.logp)),  # [L, S, N, K]
-            "dist": jax.tree.map(lambda x: self._sequences(actor_last(x)), traj.dist),
+            "reset_rows": jnp.repeat(reset, N, axis=1).reshape(reset.shape + (N,)),
             "targets": [{k: self._sequences(v) for k, v in t.items()} for t in targets],
-            "actor_h": self._sequences(actor_last(actor_h)),  # [L, S, N, K, H]
             "critic_h": critic_h,
+            # per actor, actor first: the layout the loss reads, made once per update
+            "per_actor": {
+                "logp": k_first(self._sequences(actor_last(traj.logp))),  # [K, L, S, N]
+                "dist": jax.tree.map(lambda x: k_first(self._sequences(actor_last(x))),
+                                     traj.dist),  # [K, L, S, N, A]
+                "h": k_first(self._sequences(actor_last(actor_h))),  # [K, L, S, N, H]
+            },
         }
-        chex.assert_shape(seq["actor_h"], (c.chunk, c.n_sequences, N, K, c.hidden))
+        chex.assert_shape(seq["per_actor"]["h"], (K, c.chunk, c.n_sequences, N, c.hidden))
         return seq
 
     def _actor_dists(self, actor_params, mb):
         """Every actor over the minibatch's sequences: dist leaves ``[K, L, S, N, ...]``."""
         L, S, N = mb["valid"].shape[0], mb["valid"].shape[1], self.n_agents
-        h_reset = jnp.moveaxis(mb["actor_h"], 3, 0).reshape(self.K, L, S * N, -1)
+        h_reset = mb["per_actor"]["h"].reshape(self.K, L, S * N, -1)
         _, dist = jax.vmap(self.actor.apply, in_axes=(0, 0, None, None, 0))(
             actor_params, jnp.zeros_like(h_reset[:, 0]), mb["obs"].reshape(L, S * N, -1),
-            jnp.repeat(mb["reset"], N, axis=1), h_reset,
+            mb["reset_rows"].reshape(L, S * N), h_reset,
         )
         dist = self._masked(dist, mb["mask"])
         return jax.tree.map(lambda x: x.reshape((self.K, L, S, N) + x.shape[3:]), dist)
@@ -455,7 +467,7 @@ class Trainer:
         """Every critic over the minibatch's sequences: per critic ``[L, S, N]`` values."""
         c = self.config
         L, S, N = mb["valid"].shape[0], mb["valid"].shape[1], self.n_agents
-        reset_rows = jnp.repeat(mb["reset"], N, axis=1)
+        reset_rows = mb["reset_rows"].reshape(L, S * N)
         global_state = (self.env.global_state(mb["obs"]) if self.state_from_obs
                         else mb["global_state"])  # [L, S, state_dim]
         inputs = [
@@ -481,8 +493,8 @@ class Trainer:
         action = mb["action"]
         logp = jax.vmap(nets.log_prob, in_axes=(0, None, None))(dist, action, self.discrete)
         ent = jax.vmap(nets.entropy, in_axes=(0, None))(dist, self.discrete)
-        logp_old = jnp.moveaxis(mb["logp"], -1, 0)  # [K, L, S, N]
-        dist_old = jax.tree.map(lambda x: jnp.moveaxis(x, 3, 0), mb["dist"])  # [K, L, S, N, A]
+        logp_old = mb["per_actor"]["logp"]  # [K, L, S, N]
+        dist_old = mb["per_actor"]["dist"]  # [K, L, S, N, A]
         adv = [t["adv"] for t in mb["targets"]]  # per critic, in the order of self.streams
         zero = jnp.float32(0.0)
         metrics = {}
@@ -590,14 +602,14 @@ class Trainer:
         def epoch(carry, key):
             if c.n_minibatches > 1:  # one minibatch is the whole batch: order is irrelevant
                 perm = jax.random.permutation(key, n_seq)
-                seq_p = jax.tree.map(lambda x: jnp.take(x, perm, axis=1), seq)
+                seq_p = along_sequences(lambda x, axis: jnp.take(x, perm, axis=axis), seq)
             else:
                 seq_p = seq
 
             def minibatch(carry, i):
                 params, opt_state, norms = carry
-                mb = jax.tree.map(
-                    lambda x: jax.lax.dynamic_slice_in_dim(x, i * mb_size, mb_size, 1), seq_p)
+                mb = along_sequences(lambda x, axis: jax.lax.dynamic_slice_in_dim(
+                    x, i * mb_size, mb_size, axis), seq_p)
                 if self.reference_popart:
                     mb, heads, norms = self._reference_popart(params, mb, norms)
                 grads, metrics = self._grads(params, mb, coef, hyper)
@@ -729,6 +741,14 @@ class Trainer:
         train_m = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), train_m)
         eval_m = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), eval0, eval_m)
         return rs, {"train": train_m, "eval": eval_m}
+
+
+def along_sequences(f, seq):
+    """``f(leaf, axis)`` on every leaf of a training batch, ``axis`` = its sequence axis: 1,
+    or 2 under ``per_actor`` (actor first)."""
+    per_actor = jax.tree.map(lambda x: f(x, 2), seq["per_actor"])
+    rest = jax.tree.map(lambda x: f(x, 1), {k: v for k, v in seq.items() if k != "per_actor"})
+    return {**rest, "per_actor": per_actor}
 
 
 def make_train(config: TrainConfig, env=None, env_params=None) -> Trainer:

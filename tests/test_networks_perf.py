@@ -187,3 +187,30 @@ def test_gru_restarts_from_given_states():
 
     for a, b in zip(loss(gru_reference)(*args), loss(_custom)(*args), strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_time_loop_equals_scan(reverse):
+    """The GRU's time loop (``fori_loop``, outputs filled in place) against ``lax.scan`` on a
+    pytree carry and pytree outputs, alone and under ``vmap``: bitwise equal."""
+    ks = jax.random.split(jax.random.key(11), 3)
+    xs = (jax.random.normal(ks[0], (2, T, B, H)), jax.random.bernoulli(ks[1], 0.3, (2, T, B)))
+    carry = {"h": jax.random.normal(ks[2], (2, B, H)), "n": jnp.zeros((2,), jnp.int32)}
+
+    def step(c, x):
+        v, flag = x
+        h = jnp.where(flag[:, None], 0.0, jnp.tanh(c["h"] * 1.5 + v))
+        return {"h": h, "n": c["n"] + jnp.sum(flag)}, (h, jnp.sum(h, axis=-1))
+
+    for vmapped in (False, True):
+        loop = lambda c, x: nets._time_loop(step, c, x, reverse=reverse)
+        scan = lambda c, x: jax.lax.scan(step, c, x, reverse=reverse)
+        if vmapped:
+            loop, scan = jax.vmap(loop), jax.vmap(scan)
+            args = (carry, xs)
+        else:
+            args = jax.tree.map(lambda a: a[0], (carry, xs))
+        got, want = jax.jit(loop)(*args), jax.jit(scan)(*args)
+        for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            assert g.shape == w.shape
+            np.testing.assert_array_equal(g, w)

@@ -390,9 +390,9 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
         _, dist = trainer.actor.apply(actor_params, jnp.zeros((S * N, config.hidden)),
                                       mb["obs"].reshape(L, S * N, -1),
                                       jnp.repeat(mb["reset"], N, axis=1),
-                                      mb["actor_h"][..., 0, :].reshape(L, S * N, -1))
+                                      mb["per_actor"]["h"][0].reshape(L, S * N, -1))
         d = distrax.Categorical(logits=dist.a.reshape(L, S, N, -1))
-        ratio = jnp.exp(d.log_prob(mb["action"]) - mb["logp"][..., 0])
+        ratio = jnp.exp(d.log_prob(mb["action"]) - mb["per_actor"]["logp"][0])
         a = mb["targets"][0]["adv"]
         surrogate = jnp.minimum(ratio * a, jnp.clip(ratio, 0.8, 1.2) * a)
         w = jnp.broadcast_to(mb["valid"][..., None], a.shape)
