@@ -7,6 +7,10 @@ It checks the ref out into a temporary git worktree, trains the same tiny config
 every method (the 7 baselines and the 6 ablations) on continuous Spread and discrete Attack
 in both trees, one seed each, on one CPU device, and compares every train and eval metric
 with ``np.array_equal``. Exit status 0 when all are equal, 1 otherwise (listing them).
+
+``--size preset`` runs each preset's own sizes instead, for 4 updates. XLA lays out a
+program by its shapes, so a change can be bitwise neutral at the tiny sizes and not at the
+real ones (PCGrad after the GRU time-loop change was such a case).
 """
 
 from __future__ import annotations
@@ -31,7 +35,11 @@ tiny = dict(n_envs=2, rollout_len=10, epochs=2, eval_every=2, total_steps=80, ev
 out = {}
 for scenario, action in (("spread", "continuous"), ("attack", "discrete")):
     for method in dict.fromkeys(BASELINES + ABLATIONS):
-        config = preset(scenario, action, method, **tiny)
+        if sys.argv[2] == "tiny":
+            config = preset(scenario, action, method, **tiny)
+        else:  # the preset's own sizes, 4 updates
+            config = preset(scenario, action, method)
+            config = config.replace(eval_every=2, total_steps=4 * config.steps_per_update)
         _, metrics = jax.jit(make_train(config).train)(jax.random.key(7))
         for group, leaves in metrics.items():
             for name, value in leaves.items():
@@ -40,9 +48,9 @@ np.savez(sys.argv[1], **out)
 """
 
 
-def dump(tree: Path, out: Path):
+def dump(tree: Path, out: Path, size: str):
     env = dict(os.environ, PYTHONPATH=str(tree), JAX_PLATFORMS="cpu", IRAT_HOST_DEVICES="1")
-    subprocess.run([sys.executable, "-c", DUMP, str(out)], cwd=tree, env=env, check=True)
+    subprocess.run([sys.executable, "-c", DUMP, str(out), size], cwd=tree, env=env, check=True)
 
 
 def main(argv=None) -> int:
@@ -51,8 +59,12 @@ def main(argv=None) -> int:
     ap.add_argument("--ref", required=True, help="the git commit to compare against")
     ap.add_argument("--cache", default=None, metavar="DIR",
                     help="keep the ref's metrics in DIR/<ref>.npz and reuse them next time")
+    ap.add_argument("--size", default="tiny", choices=("tiny", "preset"),
+                    help="tiny configurations (default), or each preset's own sizes for 4 "
+                         "updates: slower, and it catches differences that depend on shapes")
     args = ap.parse_args(argv)
-    cached = Path(args.cache) / f"{args.ref}.npz" if args.cache else None
+    name = args.ref if args.size == "tiny" else f"{args.ref}-{args.size}"
+    cached = Path(args.cache) / f"{name}.npz" if args.cache else None
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         before = cached if cached is not None and cached.exists() else tmp / "before.npz"
@@ -60,14 +72,14 @@ def main(argv=None) -> int:
             subprocess.run(["git", "worktree", "add", "--detach", str(tmp / "before"), args.ref],
                            cwd=ROOT, check=True, capture_output=True)
             try:
-                dump(tmp / "before", before)
+                dump(tmp / "before", before, args.size)
             finally:
                 subprocess.run(["git", "worktree", "remove", "--force", str(tmp / "before")],
                                cwd=ROOT, check=False, capture_output=True)
             if cached is not None:
                 cached.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy(before, cached)
-        dump(ROOT, tmp / "after.npz")
+        dump(ROOT, tmp / "after.npz", args.size)
         a, b = np.load(before), np.load(tmp / "after.npz")
         missing = sorted(set(a.files) ^ set(b.files))
         differ = [k for k in sorted(set(a.files) & set(b.files))
