@@ -42,8 +42,8 @@ import jax  # noqa: E402
 import experiments  # noqa: E402, F401  (sets XLA_FLAGS before JAX starts)
 from irat_jax import make_train, preset  # noqa: E402
 
-# events that contain other events, or are not XLA thunks
-_CONTAINERS = re.compile(r"^(ThunkExecutor|while|conditional|call|\$|PjitFunction|Slinky)")
+# events that contain other events, or are not XLA thunks (runtime scopes: C++ names)
+_CONTAINERS = re.compile(r"^(ThunkExecutor|while|conditional|call|\$|PjitFunction|Slinky)|::")
 
 KINDS = (  # first match wins
     ("matmul", re.compile(r"^(dot|dot_general)\b")),
