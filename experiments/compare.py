@@ -31,8 +31,10 @@ def main(argv=None) -> int:
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--continue", dest="cont", action="store_true",
                     help="continue a comparison folder: methods whose summary.json says "
-                         "complete are kept, methods with a checkpoint resume from it, the "
-                         "rest start (a sweep that was stopped picks up where it was)")
+                         "complete are kept (or, when --steps asks for more, trained on from "
+                         "their last checkpoint, see run --extend-to), methods with a "
+                         "checkpoint resume from it, the rest start (a sweep that was stopped "
+                         "picks up where it was)")
     ap.add_argument("--fuse", action="store_true",
                     help="train the methods that share a program (irat and its ablations; "
                          "ir, tr, rs, transfer) side by side in one vmapped program: faster "
@@ -53,6 +55,15 @@ def main(argv=None) -> int:
             f"compare-{args.scenario}-{args.action}-{time.strftime('%Y%m%d-%H%M%S')}")
         if args.cont and args.fuse:
             raise cli.UsageError("--continue resumes one method at a time; drop --fuse")
+        extend = {}  # complete methods that --steps extends: their longer configs
+        for m, config in configs.items():
+            if args.cont and _complete(out / m):
+                stored, _ = runfolder.load_run_config(out / m)
+                if config.n_evals > stored.n_evals:
+                    extend[m] = runfolder.extended_config(out / m, config.total_steps)
+                    if checkpoints.latest_checkpoint(out / m) is None:
+                        raise cli.UsageError(f"{m}: {str(out / m)!r} has no checkpoint to "
+                                             f"extend the run from")
         if not args.cont:
             runfolder.prepare_out(out, args.overwrite)
         out.mkdir(parents=True, exist_ok=True)
@@ -70,10 +81,13 @@ def main(argv=None) -> int:
         resume = False
         if args.cont:  # one method per group
             m = group[0]
-            done = out / m / "summary.json"
-            if done.exists() and json.loads(done.read_text()).get("status") == "complete":
+            if m in extend:
+                runfolder.record_extension(out / m, extend[m])
+                configs[m] = extend[m]
+                echo(f"== {m}: complete, extended to {extend[m].total_steps:,} steps")
+            elif _complete(out / m):
                 echo(f"== {m}: complete, kept")
-                summaries[m] = json.loads(done.read_text())
+                summaries[m] = json.loads((out / m / "summary.json").read_text())
                 continue
             resume = checkpoints.latest_checkpoint(out / m) is not None
             if not resume and (out / m).exists():
@@ -105,6 +119,11 @@ def main(argv=None) -> int:
         + lines) + "\n")
     echo(f"results in {out}")
     return 0
+
+
+def _complete(run_dir: Path) -> bool:
+    done = run_dir / "summary.json"
+    return done.exists() and json.loads(done.read_text()).get("status") == "complete"
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@
     python -m experiments.run --scenario attack --seeds 4
     python -m experiments.run --scenario spread --method tr --steps 200000 --set lr=1e-3
     python -m experiments.run --resume runs/attack-irat-continuous-20261214-170000
+    python -m experiments.run --resume runs/attack-irat-continuous-20261214-170000 \
+        --extend-to 2000000
 
 The folder holds config.json, metrics.csv (one row per seed per evaluation), summary.json
 (final and best values, mean and 95% CI across seeds, wall time, env-steps/s), curves.png
@@ -16,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments import cli, loop, runfolder
+from experiments import checkpoints, cli, loop, runfolder
 from irat_jax.config import METHODS
 
 
@@ -31,6 +33,10 @@ def main(argv=None) -> int:
     ap.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
     ap.add_argument("--resume", default=None, metavar="DIR",
                     help="continue the interrupted run in DIR (its own config is used)")
+    ap.add_argument("--extend-to", type=int, default=None, metavar="STEPS",
+                    help="with --resume: train the run on to STEPS env steps per seed, from "
+                         "its last checkpoint (complete or not), when nothing of it depends on "
+                         "its budget; the result equals a run trained to STEPS at once")
     args = ap.parse_args(argv)
     try:
         if args.resume:
@@ -39,6 +45,14 @@ def main(argv=None) -> int:
                 raise cli.UsageError(f"--resume {args.resume!r}: no config.json there")
             config, seeds = runfolder.load_run_config(out)
             n_seeds, base = len(seeds), seeds[0]
+            if args.extend_to is not None:
+                config = runfolder.extended_config(out, args.extend_to)
+                if checkpoints.latest_checkpoint(out) is None:
+                    raise cli.UsageError(f"--resume {args.resume!r}: no checkpoint to extend "
+                                         f"the run from")
+                runfolder.record_extension(out, config)
+        elif args.extend_to is not None:
+            raise cli.UsageError("--extend-to extends a run folder: give it with --resume DIR")
         else:
             cli.check_seeds(args.seeds, args.checkpoint_every)
             config = cli.build_config(args.scenario, args.method, args.action, args.steps,

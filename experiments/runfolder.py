@@ -59,6 +59,37 @@ def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:
     return TrainConfig.from_dict(saved["config"]), list(saved["seeds"])
 
 
+def extended_config(out: Path, steps: int) -> TrainConfig:
+    """The config of run folder ``out`` with its budget raised to ``steps`` env steps per
+    seed, after checking that the longer run starts as this one did (nothing of the run
+    depends on its budget) and that ``steps`` adds at least one evaluation block. Writes
+    nothing; :func:`record_extension` does."""
+    config, _ = load_run_config(out)
+    longer = config.replace(total_steps=int(steps))
+    if longer.n_evals <= config.n_evals:
+        block = config.steps_per_update * config.eval_every
+        raise UsageError(f"--extend-to {steps:,}: the run in {str(out)!r} already has "
+                         f"{config.n_evals * block:,} steps per seed; give more, in blocks of "
+                         f"{block:,}")
+    reason = config.budget_dependence()
+    if reason is not None:
+        raise UsageError(f"the run in {str(out)!r} cannot be extended: {reason}; train it "
+                         f"again at the new budget")
+    return longer
+
+
+def record_extension(out: Path, config: TrainConfig):
+    """Rewrite ``config.json`` with ``config``'s budget, and append the old and new budgets
+    and the commit that extends the run to its ``extended`` list."""
+    path = Path(out) / "config.json"
+    saved = json.loads(path.read_text())
+    before = saved["config"]["total_steps"]
+    saved["config"] = config.to_dict()
+    saved.setdefault("extended", []).append(
+        {"from_steps": before, "to_steps": config.total_steps, "commit": source_commit()})
+    atomic_write(path, json.dumps(saved, indent=2, default=str))
+
+
 def versions() -> dict:
     import flax
     import optax

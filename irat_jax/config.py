@@ -259,6 +259,16 @@ class TrainConfig:
         """Updates actually run: a whole number of evaluation intervals."""
         return self.n_evals * self.eval_every
 
+    def budget_dependence(self) -> str | None:
+        """Why this run's updates depend on its budget, or None when they do not. When they
+        do not, a run of ``total_steps`` is exactly the first part of a longer run, so a
+        finished run can be extended (``experiments.run --resume DIR --extend-to N``)."""
+        if self.scale_schedules:
+            return "its schedules are scaled to its budget (scale_schedules=true)"
+        if self.method_spec.reward == "transfer":
+            return "Transfer switches to r_hat at a fraction of the run (transfer_switch)"
+        return None
+
     @property
     def chunk(self) -> int:
         return self.rollout_len if self.chunk_len <= 0 else min(self.chunk_len, self.rollout_len)

@@ -82,6 +82,54 @@ def test_resume_equals_uninterrupted(finished, tmp_path):
     assert read_csv(out / "metrics.csv") == read_csv(finished / "metrics.csv")
 
 
+def test_extend_equals_a_run_trained_that_long_at_once(finished, tmp_path):
+    """--resume DIR --extend-to N: a finished 200-step run trained on to 300 steps writes
+    what the 300-step run wrote, and its config.json records the extension."""
+    out = tmp_path / "short"
+    short = [a if a != "300" else "200" for a in TINY]
+    assert run_cli.main(short + ["--out", str(out)]) == 0
+    assert len(read_csv(out / "metrics.csv")) == 2 * 3
+    assert run_cli.main(["--resume", str(out), "--extend-to", "300", "--quiet"]) == 0
+    assert read_csv(out / "metrics.csv") == read_csv(finished / "metrics.csv")
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["config"]["total_steps"] == 300
+    assert [(e["from_steps"], e["to_steps"]) for e in saved["extended"]] == [(200, 300)]
+    assert json.loads((out / "summary.json").read_text())["status"] == "complete"
+
+
+def test_extend_refusals_are_one_line_and_write_nothing(finished, tmp_path, capsys):
+    """No budget added, a run whose schedules are scaled to its budget, or --extend-to
+    without --resume: exit 2, one line naming the problem, config.json untouched."""
+    before = (finished / "config.json").read_bytes()
+    assert run_cli.main(["--resume", str(finished), "--extend-to", "300", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "already has 300 steps" in err and err.count("\n") == 1, err
+    scaled = tmp_path / "scaled"
+    shutil.copytree(finished, scaled)
+    saved = json.loads((scaled / "config.json").read_text())
+    saved["config"]["scale_schedules"] = True
+    (scaled / "config.json").write_text(json.dumps(saved))
+    kept = (scaled / "config.json").read_bytes()
+    assert run_cli.main(["--resume", str(scaled), "--extend-to", "500", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot be extended" in err and "scale_schedules" in err and err.count("\n") == 1
+    assert (scaled / "config.json").read_bytes() == kept
+    assert run_cli.main(TINY + ["--extend-to", "500", "--out", str(tmp_path / "x")]) == 2
+    assert "with --resume" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    assert (finished / "config.json").read_bytes() == before
+
+
+def test_budget_dependence_names_what_ties_a_run_to_its_budget():
+    from irat_jax import preset
+
+    assert preset("spread", method="irat").budget_dependence() is None
+    assert preset("spread", method="ir").budget_dependence() is None
+    assert "transfer_switch" in preset("spread", method="transfer").budget_dependence()
+    assert "scale_schedules" in preset("spread", method="irat",
+                                       scale_schedules=True).budget_dependence()
+
+
 def test_resume_from_a_corrupted_checkpoint_is_one_line(finished, tmp_path, capsys):
     out = tmp_path / "corrupt"
     shutil.copytree(finished, out)
@@ -236,6 +284,22 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
     assert compare.main(args[:-1] + [str(cont), "--continue"]) == 0
     assert (cont / "ir" / "metrics.csv").stat().st_mtime_ns == kept
     assert read_csv(cont / "tr" / "metrics.csv") == read_csv(out / "tr" / "metrics.csv")
+    (cont / "curves.png").unlink()
+
+    # --continue with more --steps: a complete method is trained on from its last checkpoint
+    # (tr's, from the stopped run), and its first evaluations are those it had; ir, copied
+    # without checkpoints, cannot be, and nothing is written
+    longer = [{"200": "300", "ir,tr": "tr"}.get(a, a) for a in args[:-1]] + [str(cont),
+                                                                            "--continue"]
+    assert compare.main(longer) == 0
+    rows = read_csv(cont / "tr" / "metrics.csv")
+    assert len(rows) == 2 * 4
+    assert [r for r in rows if int(r["eval"]) < 3] == read_csv(out / "tr" / "metrics.csv")
+    assert json.loads((cont / "tr" / "config.json").read_text())["extended"][0]["to_steps"] \
+        == 300
+    ir_config = (cont / "ir" / "config.json").read_bytes()
+    assert compare.main([{"tr": "ir"}.get(a, a) for a in longer]) == 2
+    assert (cont / "ir" / "config.json").read_bytes() == ir_config
     (cont / "curves.png").unlink()
 
     # the figures re-drawn from the run folders alone
