@@ -36,6 +36,11 @@ draw, as in SMAX. Episodes end on a win, a loss or a draw (``terminated``), or a
 ``max_steps`` steps (``truncated``: 250 on 3s_vs_5z and 150 on 10m_vs_11m, the limits of the
 authors' map table; SMAX's own default is 100).
 
+``info``: ``won`` (1 on the step a battle is won) and ``battles`` (1 on the step a battle
+ends, however it ends). Both are the env's ``eval_counts``, so the trainer's evaluation logs
+``eval/won`` and ``eval/battles``, per env over its window, and their ratio is SMAC's win rate
+over the battles that ended.
+
 Where this differs from SMAC on StarCraft II:
 
 * The opponent is SMAX's heuristic (attack the closest ally in range and keep the target,
@@ -136,6 +141,7 @@ class SMAXEnv(MultiAgentEnv):
         return int(shape.shape[-1])
 
     has_action_mask = True
+    eval_counts = ("won", "battles")  # summed per evaluation window: the win rate's parts
     global_state_from_obs = False  # SMAX's world state is not a function of the observations
 
     def default_params(self):
@@ -161,7 +167,8 @@ class SMAXEnv(MultiAgentEnv):
         step = state.step + 1
         terminated = inner.state.done
         truncated = (step >= params.max_steps) & ~terminated
-        info = {"won": won.astype(jnp.float32)}
+        info = {"won": won.astype(jnp.float32),
+                "battles": (terminated | truncated).astype(jnp.float32)}
         return (self._stack(obs), SMAXEnvState(inner=inner, step=step), rewards,
                 Done(terminated=terminated, truncated=truncated), info)
 

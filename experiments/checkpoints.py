@@ -44,18 +44,27 @@ def latest_checkpoint(out: Path) -> Path | None:
 
 
 def load_checkpoint(path: Path, template_state, evals_t, train_t):
+    """The state, metrics and block saved at ``path``, in the templates' shapes. A metric
+    of the templates that the checkpoint lacks (one the code logs since it was written, as
+    SMAX's ``eval/battles``) comes back as NaN for the evaluations before it."""
     import orbax.checkpoint as ocp
 
-    abstract = jax.tree.map(
-        ocp.utils.to_shape_dtype_struct,
-        {"state": _to_saveable(template_state), "evals": evals_t, "train": train_t,
-         "block": np.zeros((), np.int64)},
-    )
+    ck = ocp.StandardCheckpointer()
     try:
-        restored = ocp.StandardCheckpointer().restore(path.resolve(), abstract)
+        saved = ck.metadata(path.resolve())
+        saved = getattr(saved, "item_metadata", saved)
+        keep = {part: {k: v for k, v in tmpl.items() if k in saved[part]}
+                for part, tmpl in (("evals", evals_t), ("train", train_t))}
+        abstract = jax.tree.map(
+            ocp.utils.to_shape_dtype_struct,
+            {"state": _to_saveable(template_state), **keep, "block": np.zeros((), np.int64)},
+        )
+        restored = ck.restore(path.resolve(), abstract)
     except Exception as e:  # orbax raises many kinds; the user needs the folder, not the trace
         raise UsageError(f"checkpoint {str(path)!r} cannot be read ({type(e).__name__}); it "
                          f"is the only one kept, so the run cannot resume: start it again "
                          f"with --overwrite") from None
-    return _from_saved(restored["state"]), restored["evals"], restored["train"], \
-        int(restored["block"])
+    evals, train = ({k: restored[part][k] if k in restored[part]
+                     else np.full(np.shape(v), np.nan, np.float32) for k, v in tmpl.items()}
+                    for part, tmpl in (("evals", evals_t), ("train", train_t)))
+    return _from_saved(restored["state"]), evals, train, int(restored["block"])

@@ -240,6 +240,41 @@ def test_non_finite_stops_with_seed_and_update_and_keeps_results(tmp_path):
     assert envs.REGISTRY["attack"] is Attack  # the test env was never registered
 
 
+@dataclasses.dataclass(frozen=True)
+class CountingAttack(Attack):
+    """Test-only environment: Attack with one more evaluation count, as SMAX's battles were
+    added after runs had been made."""
+
+    eval_counts = ("ticks",)
+
+    def rewards(self, prev_state, state, p):
+        rew, terminated, state, info = super().rewards(prev_state, state, p)
+        return rew, terminated, state, {**info, "ticks": jnp.float32(1.0)}
+
+
+@pytest.mark.slow  # two more compiled programs
+def test_resume_with_a_metric_the_checkpoint_lacks(tmp_path):
+    """A run stopped under code that logged fewer metrics resumes: the checkpoint's metrics
+    are kept, and the new one is empty for the evaluations made before it existed."""
+    config = cli.build_config("attack", "ir", "continuous", 200, 2,
+                              sets={"n_envs": 2, "epochs": 1, "eval_envs": 2})
+    out = tmp_path / "older"
+    out.mkdir()
+    loop.run(config, 2, 0, out, quiet=True, max_blocks=1, echo=lambda *a: None)
+    before = read_csv(out / "metrics.csv")
+    env = CountingAttack(action_type="continuous")
+    summary = loop.run(config, 2, 0, out, resume=True, quiet=True, env=env,
+                       echo=lambda *a: None)
+    assert summary["status"] == "complete"
+    rows = read_csv(out / "metrics.csv")
+    assert len(rows) == 2 * 3
+    for new, old in zip([r for r in rows if int(r["eval"]) < 2], before, strict=True):
+        assert {k: new[k] for k in old} == old
+    ticks = {int(r["eval"]): r["eval/ticks"] for r in rows}
+    assert ticks[0] in ("", "nan") and ticks[1] in ("", "nan")
+    assert float(ticks[2]) == config.eval_steps  # one tick per step of the window
+
+
 def test_sweep_rejects_fields_outside_the_program():
     with pytest.raises(ValueError, match="sweepable fields: method, lr"):
         sweep("spread", grid={"hidden": [32, 64]})

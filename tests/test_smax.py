@@ -95,16 +95,21 @@ def test_end_conditions_terminate_or_truncate():
     _, s1, _, d1, _ = step(jax.random.key(1), state, stop, short)
     _, _, _, d2, _ = step(jax.random.key(2), s1, stop, short)
     assert not bool(d1.episode_over) and bool(d2.truncated) and not bool(d2.terminated)
+    # a battle is counted on the step it ends, however it ends
+    counts = [float(step(jax.random.key(2), s1, stop, short)[4]["battles"]),
+              float(step(jax.random.key(1), state, stop, short)[4]["battles"])]
+    assert counts == [1.0, 0.0]
     # every ally dead: a loss, terminated, no team reward
     lost = state.replace(inner=state.inner.replace(state=units(state, {0: 0.0, 1: 0.0, 2: 0.0})))
     _, _, r, d, info = step(jax.random.key(3), lost, stop, params)
     assert bool(d.terminated) and not bool(d.truncated)
-    assert float(r.team) == 0.0 and float(info["won"]) == 0.0
+    assert float(r.team) == 0.0 and float(info["won"]) == 0.0 and float(info["battles"]) == 1.0
     # every enemy dead with allies alive: a win
     won = state.replace(inner=state.inner.replace(
         state=units(state, {i: 0.0 for i in range(3, 8)})))
     _, _, r, d, info = step(jax.random.key(4), won, stop, params)
     assert bool(d.terminated) and float(r.team) == 20.0 and float(info["won"]) == 1.0
+    assert float(info["battles"]) == 1.0
 
 
 def test_masks_follow_alive_and_range():
