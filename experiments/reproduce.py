@@ -127,6 +127,33 @@ def _figure4_table(runs) -> str:
     return "\n".join(lines)
 
 
+# Figure 6 (SMAX): SMAC's win rate, battles won over battles ended, pi_T's.
+WINS = ("eval/won", "eval/battles")
+
+
+def _has_wins(run_dir: Path) -> bool:
+    with (run_dir / "metrics.csv").open() as f:
+        header = f.readline().strip().split(",")
+    return all(c in header for c in WINS)
+
+
+def _figure6_table(runs) -> str:
+    """Markdown table of the win rate, per seed the battles won over the battles ended in
+    the evaluations that close the last tenth of the run, and in the final one; then mean ±
+    95% t-interval over seeds. Evaluations made before the count existed (NaN) are left out."""
+    lines = ["| method | win rate, last tenth | win rate, final | battles per evaluation, "
+             "last tenth | evaluations counted |", "|---|---|---|---|---|"]
+    for run_dir in runs:
+        x, ev = runfolder.read_curves(run_dir, WINS)
+        won, battles = ev["eval/won"], ev["eval/battles"]
+        last = stats.last_tenth(x) & np.all(np.isfinite(battles), axis=0)
+        rate = np.nansum(won[:, last], 1) / np.maximum(np.nansum(battles[:, last], 1), 1e-9)
+        final = won[:, -1] / np.maximum(battles[:, -1], 1e-9)
+        lines.append(f"| {run_dir.name} | {_pm(rate, 2)} | {_pm(final, 2)} | "
+                     f"{_pm(battles[:, last].mean(1), 2)} | {int(last.sum())} |")
+    return "\n".join(lines)
+
+
 TABLE_HEAD = ("| method | team return, last tenth (pi_T) | team return, mean over the run | "
               "team return, last tenth (pi_I) | exp individual reward, last tenth | "
               "final evaluation |\n|---|---|---|---|---|---|")
@@ -172,6 +199,9 @@ def tables(folder: Path) -> int:
         if all(_has_counts(r) for r in runs):
             print(f"### {cmp_dir.name}: figure 4, counts per game (pi_T)\n\n"
                   f"{_figure4_table(runs)}\n")
+        if all(_has_wins(r) for r in runs):
+            print(f"### {cmp_dir.name}: figure 6, SMAC's win rate (pi_T)\n\n"
+                  f"{_figure6_table(runs)}\n")
         n += 1
     if not n:
         print(f"error: no result folders under {folder}", file=sys.stderr)

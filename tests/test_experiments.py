@@ -452,6 +452,29 @@ def test_football_folders_get_the_figure4_table_and_panel(tmp_path, capsys):
     assert (tmp_path / "football" / "curves-figure4.png").stat().st_size > 0
 
 
+def test_smax_folders_get_the_win_rate_table(tmp_path, capsys):
+    """The win rate is battles won over battles ended, per seed, over the last tenth's
+    evaluations that counted battles (by hand: 10 evaluations, the last one is the tenth)."""
+    run = tmp_path / "smax_3s_vs_5z" / "irat"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"config": {"scenario": "smax_3s_vs_5z",
+                                                            "action": "discrete"}}))
+    rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": 0.0,
+             "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0,
+             "eval/won": float("nan") if e < 2 else (1.0 + s) * (e == 9),
+             "eval/battles": float("nan") if e < 2 else 2.0}
+            for s in (0, 1) for e in range(10)]
+    runfolder.write_csv(run / "metrics.csv", rows)
+    assert reproduce.main(["--tables", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "figure 6, SMAC's win rate" in out
+    row = [line for line in out.splitlines() if line.startswith("| irat")][-1]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    # seeds won 1 and 2 of 2 battles at the last evaluation: 0.5 and 1.0 -> 0.75 +- 12.706 *
+    # 0.3536 / sqrt(2) = 3.18
+    assert cells == ["irat", "0.75 ± 3.18", "0.75 ± 3.18", "2.00 ± 0.00", "1"]
+
+
 def test_reproduce_checks_scenarios_before_writing(tmp_path, capsys):
     out = tmp_path / "never"
     assert reproduce.main(["--scenarios", "spread,nowhere", "--out", str(out)]) == 2
