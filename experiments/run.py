@@ -3,8 +3,7 @@
     python -m experiments.run --scenario attack --seeds 4
     python -m experiments.run --scenario spread --method tr --steps 200000 --set lr=1e-3
     python -m experiments.run --resume runs/attack-irat-continuous-20261214-170000
-    python -m experiments.run --resume runs/attack-irat-continuous-20261214-170000 \
-        --extend-to 2000000
+    python -m experiments.run --resume runs/RUN --extend-to 2000000  # train RUN on to 2M
 
 The folder holds config.json, metrics.csv (one row per seed per evaluation), summary.json
 (final and best values, mean and 95% CI across seeds, wall time, env-steps/s), curves.png
