@@ -21,7 +21,6 @@ rliable itself is not used: its ``arch`` dependency does not import with pandas 
 
 from __future__ import annotations
 
-import json
 import textwrap
 from pathlib import Path
 
@@ -35,19 +34,13 @@ REPS = 2000
 def final_returns(cmp_dir: Path) -> dict[str, np.ndarray]:
     """``{method: [seeds]}``: each run's mean team return over the last tenth."""
     return {run_dir.name: final_return(run_dir)
-            for run_dir in sorted(p for p in cmp_dir.iterdir() if _complete(p))}
+            for run_dir in sorted(p for p in cmp_dir.iterdir() if runfolder.is_complete(p))}
 
 
 def final_return(run_dir: Path) -> np.ndarray:
     """Each seed's mean team return (pi_T) over the evaluations of the last tenth."""
     x, ev = runfolder.read_curves(run_dir, ("eval/team_return",))
     return ev["eval/team_return"][:, stats.last_tenth(x)].mean(1)
-
-
-def _complete(run_dir: Path) -> bool:
-    """A finished run: its summary.json says complete (a run in progress is left out)."""
-    path = run_dir / "summary.json"
-    return path.exists() and json.loads(path.read_text()).get("status") == "complete"
 
 
 def normalise(scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -115,7 +108,7 @@ def collect(folder: Path, reference: str = "irat"):
 
     found = {}  # budget -> {folder: [methods finished at that budget]}
     for cmp_dir in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
-        runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and _complete(p)]
+        runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and runfolder.is_complete(p)]
         if reference not in {p.name for p in runs}:
             continue
         b = budget(cmp_dir / reference)

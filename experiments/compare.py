@@ -57,13 +57,10 @@ def main(argv=None) -> int:
             raise cli.UsageError("--continue resumes one method at a time; drop --fuse")
         extend = {}  # complete methods that --steps extends: their longer configs
         for m, config in configs.items():
-            if args.cont and _complete(out / m):
+            if args.cont and runfolder.is_complete(out / m):
                 stored, _ = runfolder.load_run_config(out / m)
                 if config.n_evals > stored.n_evals:
                     extend[m] = runfolder.extended_config(out / m, config.total_steps)
-                    if checkpoints.latest_checkpoint(out / m) is None:
-                        raise cli.UsageError(f"{m}: {str(out / m)!r} has no checkpoint to "
-                                             f"extend the run from")
         if not args.cont:
             runfolder.prepare_out(out, args.overwrite)
         out.mkdir(parents=True, exist_ok=True)
@@ -85,7 +82,7 @@ def main(argv=None) -> int:
                 runfolder.record_extension(out / m, extend[m])
                 configs[m] = extend[m]
                 echo(f"== {m}: complete, extended to {extend[m].total_steps:,} steps")
-            elif _complete(out / m):
+            elif runfolder.is_complete(out / m):
                 echo(f"== {m}: complete, kept")
                 summaries[m] = json.loads((out / m / "summary.json").read_text())
                 continue
@@ -119,11 +116,6 @@ def main(argv=None) -> int:
         + lines) + "\n")
     echo(f"results in {out}")
     return 0
-
-
-def _complete(run_dir: Path) -> bool:
-    done = run_dir / "summary.json"
-    return done.exists() and json.loads(done.read_text()).get("status") == "complete"
 
 
 if __name__ == "__main__":

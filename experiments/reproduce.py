@@ -93,17 +93,18 @@ FIGURE4 = {"eval/goals": "goals per game", "eval/tackles": "tackles per game",
            "eval/passes": "passes per game", "eval/shots": "shots per game"}
 
 
-def _has_counts(run_dir: Path) -> bool:
+def _logged(run_dir: Path, columns) -> bool:
+    """Whether the run's metrics.csv has every one of ``columns``."""
     with (run_dir / "metrics.csv").open() as f:
         header = f.readline().strip().split(",")
-    return all(c in header for c in FIGURE4)
+    return all(c in header for c in columns)
 
 
 def _figure4(cmp_dir: Path, title: str, smooth: int) -> int:
     """``curves-figure4.png``: goals, tackles, passes and shots per game, when every run
     of the comparison logged them (the football env's ``eval_counts``)."""
     runs = _run_dirs(cmp_dir)
-    if not runs or not all(_has_counts(r) for r in runs):
+    if not runs or not all(_logged(r, FIGURE4) for r in runs):
         return 0
     curves = {}
     for run_dir in runs:
@@ -129,12 +130,6 @@ def _figure4_table(runs) -> str:
 
 # Figure 6 (SMAX): SMAC's win rate, battles won over battles ended, pi_T's.
 WINS = ("eval/won", "eval/battles")
-
-
-def _has_wins(run_dir: Path) -> bool:
-    with (run_dir / "metrics.csv").open() as f:
-        header = f.readline().strip().split(",")
-    return all(c in header for c in WINS)
 
 
 def _figure6_table(runs) -> str:
@@ -196,10 +191,10 @@ def tables(folder: Path) -> int:
         print(f"## {cmp_dir.name}: {team.shape[0]} seeds, {steps} env steps{mixed}, "
               f"last tenth = {int(last.sum())} evaluations\n\n{TABLE_HEAD}")
         print("\n".join(lines) + "\n")
-        if all(_has_counts(r) for r in runs):
+        if all(_logged(r, FIGURE4) for r in runs):
             print(f"### {cmp_dir.name}: figure 4, counts per game (pi_T)\n\n"
                   f"{_figure4_table(runs)}\n")
-        if all(_has_wins(r) for r in runs):
+        if all(_logged(r, WINS) for r in runs):
             print(f"### {cmp_dir.name}: figure 6, SMAC's win rate (pi_T)\n\n"
                   f"{_figure6_table(runs)}\n")
         n += 1

@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments import checkpoints, cli, loop, runfolder
+from experiments import cli, loop, runfolder
 from irat_jax.config import METHODS
 
 
@@ -46,9 +46,6 @@ def main(argv=None) -> int:
             n_seeds, base = len(seeds), seeds[0]
             if args.extend_to is not None:
                 config = runfolder.extended_config(out, args.extend_to)
-                if checkpoints.latest_checkpoint(out) is None:
-                    raise cli.UsageError(f"--resume {args.resume!r}: no checkpoint to extend "
-                                         f"the run from")
                 runfolder.record_extension(out, config)
         elif args.extend_to is not None:
             raise cli.UsageError("--extend-to extends a run folder: give it with --resume DIR")

@@ -59,11 +59,19 @@ def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:
     return TrainConfig.from_dict(saved["config"]), list(saved["seeds"])
 
 
+def is_complete(run_dir: Path) -> bool:
+    """A finished run: its summary.json says complete (a run in progress is not)."""
+    path = Path(run_dir) / "summary.json"
+    return path.exists() and json.loads(path.read_text()).get("status") == "complete"
+
+
 def extended_config(out: Path, steps: int) -> TrainConfig:
     """The config of run folder ``out`` with its budget raised to ``steps`` env steps per
     seed, after checking that the longer run starts as this one did (nothing of the run
-    depends on its budget) and that ``steps`` adds at least one evaluation block. Writes
-    nothing; :func:`record_extension` does."""
+    depends on its budget), that ``steps`` adds at least one evaluation block, and that
+    there is a checkpoint to go on from. Writes nothing; :func:`record_extension` does."""
+    from experiments.checkpoints import latest_checkpoint
+
     config, _ = load_run_config(out)
     longer = config.replace(total_steps=int(steps))
     if longer.n_evals <= config.n_evals:
@@ -75,6 +83,8 @@ def extended_config(out: Path, steps: int) -> TrainConfig:
     if reason is not None:
         raise UsageError(f"the run in {str(out)!r} cannot be extended: {reason}; train it "
                          f"again at the new budget")
+    if latest_checkpoint(Path(out)) is None:
+        raise UsageError(f"the run in {str(out)!r} has no checkpoint to extend it from")
     return longer
 
 

@@ -427,23 +427,29 @@ def test_bootstrap_band_stays_within_the_data(y):
     assert np.all(low <= high + 1e-9)
 
 
+def _irat_table_row(tmp_path, capsys, scenario, rows, heading):
+    """Write ``rows`` as ``tmp_path/scenario/irat``'s metrics.csv, print the tables, check
+    that ``heading`` is among them, and return the last irat row's cells."""
+    run = tmp_path / scenario / "irat"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"config": {"scenario": scenario,
+                                                            "action": "discrete"}}))
+    runfolder.write_csv(run / "metrics.csv", rows)
+    assert reproduce.main(["--tables", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert heading in out
+    row = [line for line in out.splitlines() if line.startswith("| irat")][-1]
+    return [c.strip() for c in row.strip("|").split("|")]
+
+
 def test_football_folders_get_the_figure4_table_and_panel(tmp_path, capsys):
     """Runs that logged the per-game counts get figure 4: the final evaluation and the mean
     over the evaluations after the first, by hand: goals 2e + s over evaluations 0..2."""
-    run = tmp_path / "football" / "irat"
-    run.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"config": {"scenario": "football",
-                                                            "action": "discrete"}}))
     rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": 5 * (2 * e + s),
              "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0,
              "eval/goals": 2 * e + s, "eval/tackles": 1.0, "eval/passes": e, "eval/shots": 3.0}
             for s in (0, 1) for e in range(3)]
-    runfolder.write_csv(run / "metrics.csv", rows)
-    assert reproduce.main(["--tables", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert "figure 4, counts per game" in out
-    row = [line for line in out.splitlines() if line.startswith("| irat")][-1]
-    cells = [c.strip() for c in row.strip("|").split("|")]
+    cells = _irat_table_row(tmp_path, capsys, "football", rows, "figure 4, counts per game")
     # goals: final 4 and 5 -> 4.5 +- 12.706 * 0.7071 / sqrt(2) = 6.35; run mean (2+4)/2 = 3,
     # (3+5)/2 = 4 -> 3.5 +- 6.35; passes: final 2, run mean 1.5, no spread
     assert cells[:3] == ["irat", "4.50 ± 6.35", "3.50 ± 6.35"]
@@ -455,21 +461,13 @@ def test_football_folders_get_the_figure4_table_and_panel(tmp_path, capsys):
 def test_smax_folders_get_the_win_rate_table(tmp_path, capsys):
     """The win rate is battles won over battles ended, per seed, over the last tenth's
     evaluations that counted battles (by hand: 10 evaluations, the last one is the tenth)."""
-    run = tmp_path / "smax_3s_vs_5z" / "irat"
-    run.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"config": {"scenario": "smax_3s_vs_5z",
-                                                            "action": "discrete"}}))
     rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": 0.0,
              "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0,
              "eval/won": float("nan") if e < 2 else (1.0 + s) * (e == 9),
              "eval/battles": float("nan") if e < 2 else 2.0}
             for s in (0, 1) for e in range(10)]
-    runfolder.write_csv(run / "metrics.csv", rows)
-    assert reproduce.main(["--tables", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert "figure 6, SMAC's win rate" in out
-    row = [line for line in out.splitlines() if line.startswith("| irat")][-1]
-    cells = [c.strip() for c in row.strip("|").split("|")]
+    cells = _irat_table_row(tmp_path, capsys, "smax_3s_vs_5z", rows,
+                            "figure 6, SMAC's win rate")
     # seeds won 1 and 2 of 2 battles at the last evaluation: 0.5 and 1.0 -> 0.75 +- 12.706 *
     # 0.3536 / sqrt(2) = 3.18
     assert cells == ["irat", "0.75 ± 3.18", "0.75 ± 3.18", "2.00 ± 0.00", "1"]
