@@ -1,16 +1,18 @@
 """One seed's training rate, this working tree against another commit, measured side by side.
 
-It checks ``--ref`` out into a temporary git worktree, copies this tree's ``bench_train.py``
-into it (so both sides are timed by the same script), and then alternates: one
-``bench_train.py --seeds 1`` process on the ref's code, one on this tree's code, ``--rounds``
-times. Each process compiles, then times ``--repeats`` runs of ``--updates`` updates and
-prints its median. Separate processes, alternated, so that the machine's drift hits both
-sides alike. It prints every process's rate, the median of each side, and their ratio.
+It checks ``--ref`` out into a temporary git worktree, copies this tree's ``one_seed.py``
+into it (so both sides are timed by the same script, which uses only the API every commit
+has had), and then alternates: one ``one_seed.py`` process on the ref's code, one on this
+tree's code, ``--rounds`` times. Each process compiles, then times ``--repeats`` runs of
+``--updates`` updates and prints its median. Separate processes, alternated, so that the
+machine's drift hits both sides alike. It prints every process's rate, the median of each
+side, and their ratio.
 
     python benchmarks/bench_against.py --ref 1073a0c
     python benchmarks/bench_against.py --ref main --rounds 5 -- --method ir --scenario spread
+    python benchmarks/bench_against.py --ref e10061d --rounds 5   # main when issue 17 was filed
 
-Arguments after ``--`` go to ``bench_train.py`` on both sides.
+Arguments after ``--`` go to ``one_seed.py`` on both sides.
 """
 
 from __future__ import annotations
@@ -34,12 +36,12 @@ def _git(*args, cwd=ROOT):
 
 
 def one_seed_rate(tree: Path, args) -> float:
-    cmd = [sys.executable, str(tree / "benchmarks" / "bench_train.py"), "--seeds", "1",
+    cmd = [sys.executable, str(tree / "benchmarks" / "one_seed.py"),
            "--updates", str(args.updates), "--repeats", str(args.repeats), *args.extra]
     out = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
     match = RATE.search(out.stdout)
     if out.returncode or not match:
-        sys.exit(f"bench_train.py failed in {tree} (exit {out.returncode}):\n"
+        sys.exit(f"one_seed.py failed in {tree} (exit {out.returncode}):\n"
                  f"{out.stdout[-2000:]}{out.stderr[-2000:]}")
     return float(match.group(1).replace(",", ""))
 
@@ -66,7 +68,7 @@ def main(argv=None):
         tree = Path(tmp) / "ref"
         _git("worktree", "add", "--detach", str(tree), ref)
         try:
-            shutil.copy(ROOT / "benchmarks" / "bench_train.py", tree / "benchmarks")
+            shutil.copy(ROOT / "benchmarks" / "one_seed.py", tree / "benchmarks")
             sides = {f"ref {ref}": tree, f"this tree ({here}{dirty})": ROOT}
             rates = {name: [] for name in sides}
             for r in range(args.rounds):
