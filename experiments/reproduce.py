@@ -194,9 +194,13 @@ def tables(folder: Path) -> int:
         if all(_logged(r, FIGURE4) for r in runs):
             print(f"### {cmp_dir.name}: figure 4, counts per game (pi_T)\n\n"
                   f"{_figure4_table(runs)}\n")
-        if all(_logged(r, WINS) for r in runs):
+        counted = [r for r in runs if _logged(r, WINS)]
+        if counted:  # runs made before the env counted battles have no win rate
+            missing = [r.name for r in runs if r not in counted]
+            note = (f"\n\nNot counted (runs made before the battle count existed): "
+                    f"{', '.join(missing)}." if missing else "")
             print(f"### {cmp_dir.name}: figure 6, SMAC's win rate (pi_T)\n\n"
-                  f"{_figure6_table(runs)}\n")
+                  f"{_figure6_table(counted)}{note}\n")
         n += 1
     if not n:
         print(f"error: no result folders under {folder}", file=sys.stderr)

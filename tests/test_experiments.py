@@ -473,6 +473,28 @@ def test_smax_folders_get_the_win_rate_table(tmp_path, capsys):
     assert cells == ["irat", "0.75 ± 3.18", "0.75 ± 3.18", "2.00 ± 0.00", "1"]
 
 
+def test_win_rate_table_names_runs_that_did_not_count_battles(tmp_path, capsys):
+    """A run made before the env counted battles (no eval/won column) is left out of the
+    win-rate table and named under it; the runs that counted keep their rows."""
+    old = tmp_path / "smax_3s_vs_5z" / "transfer"
+    old.mkdir(parents=True)
+    (old / "config.json").write_text(json.dumps({"config": {"scenario": "smax_3s_vs_5z"}}))
+    runfolder.write_csv(old / "metrics.csv", [
+        {"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": 0.0,
+         "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0}
+        for s in (0, 1) for e in range(10)])
+    rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": 0.0,
+             "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0,
+             "eval/won": 1.0, "eval/battles": 4.0} for s in (0, 1) for e in range(10)]
+    cells = _irat_table_row(tmp_path, capsys, "smax_3s_vs_5z", rows,
+                            "figure 6, SMAC's win rate")
+    assert cells[:3] == ["irat", "0.25 ± 0.00", "0.25 ± 0.00"]
+    assert reproduce.main(["--tables", str(tmp_path)]) == 0
+    win_table = capsys.readouterr().out.split("figure 6, SMAC's win rate")[1]
+    assert "Not counted (runs made before the battle count existed): transfer." in win_table
+    assert "| transfer |" not in win_table
+
+
 def test_reproduce_checks_scenarios_before_writing(tmp_path, capsys):
     out = tmp_path / "never"
     assert reproduce.main(["--scenarios", "spread,nowhere", "--out", str(out)]) == 2
