@@ -136,31 +136,75 @@ def _completed_share(sequences) -> float:
     return ok / max(ok + lost, 1)
 
 
+def _first_pass_kept(team, player) -> bool | None:
+    """Whether the first change of the ball's owner away from the first left carrier went
+    to another left player (None: the episode had no such change)."""
+    t, pl = team[team >= 0], player[team >= 0]
+    moved = np.flatnonzero((t[:-1] == 0) & ((t[1:] != t[:-1]) | (pl[1:] != pl[:-1])))
+    return None if not len(moved) else bool(t[moved[0] + 1] == 0)
+
+
+def _passing_step(step, s, key):
+    """The passing policy of ``grf_reference.passing_actions`` in the JAX env: the carrier
+    presses short pass whenever he may, everyone else runs right."""
+    mine = (s.owner == jnp.arange(1, 5)) & ENV.action_mask(s)[:, 11]
+    return step(key, s, jnp.where(mine, 11, 5), PARAMS)
+
+
+def _grf_sequences(rec):
+    return [(rec["ball_owned_team"][rec["episode"] == e],
+             rec["ball_owned_player"][rec["episode"] == e]) for e in np.unique(rec["episode"])]
+
+
+def _split_owner(owner):
+    return np.where(owner < 0, -1, owner // 5), np.where(owner < 0, -1, owner % 5)
+
+
 def test_pass_completion_under_a_passing_policy():
     """The carrier short-passes at once, the others run right: the share of possession
     changes that stay with the left team (measured: 0.57 here, 0.40 in GRF over 40
     episodes) agrees within 0.25."""
-    rec = grf.collect("passing", n_episodes=40, seed=2)
-    real = _completed_share([(rec["ball_owned_team"][rec["episode"] == e],
-                              rec["ball_owned_player"][rec["episode"] == e])
-                             for e in np.unique(rec["episode"])])
+    real = _completed_share(_grf_sequences(grf.collect("passing", n_episodes=40, seed=2)))
     auto = envs.AutoReset(ENV)
 
     def game(key):
         _, s = ENV.reset(key, PARAMS)
 
         def body(s, k):
-            mine = (s.owner == jnp.arange(1, 5)) & ENV.action_mask(s)[:, 11]
-            _, s2, _, d, _ = auto.step(k, s, jnp.where(mine, 11, 5), PARAMS)
+            _, s2, _, d, _ = _passing_step(auto.step, s, k)
             return s2, (s.owner, d.episode_over)
 
         return jax.lax.scan(body, s, jax.random.split(key, 3000))[1]
 
     owner, over = (np.asarray(x) for x in jax.jit(jax.vmap(game))(
         jax.random.split(jax.random.key(0), 8)))
-    sequences = []
-    for g in range(8):
-        for o in np.split(owner[g], np.flatnonzero(over[g])[:-1] + 1):
-            sequences.append((np.where(o < 0, -1, o // 5), np.where(o < 0, -1, o % 5)))
+    sequences = [_split_owner(o) for g in range(8)
+                 for o in np.split(owner[g], np.flatnonzero(over[g])[:-1] + 1)]
     ours = _completed_share(sequences)
     assert real > 0 and abs(ours - real) < 0.25, (ours, real)
+
+
+def test_first_pass_of_an_episode_under_the_passing_policy():
+    """Each episode's first pass, from the start position, under the same policy: the share
+    that reaches a teammate before anyone else has the ball (measured over 120 episodes
+    each: 0.57 here, 0.63 in GRF) agrees within 0.15, about 2.4 standard errors of the
+    difference. The whole-game share above differs more because the play after the first
+    loss differs."""
+    real = [_first_pass_kept(t, pl)
+            for t, pl in _grf_sequences(grf.collect("passing", n_episodes=120, seed=3))]
+
+    def episode(key):
+        _, s = ENV.reset(key, PARAMS)
+
+        def body(carry, k):
+            s, over = carry
+            _, s2, _, d, _ = _passing_step(ENV.step, s, k)
+            return (s2, over | d.episode_over), jnp.where(over, -1, s.owner)
+
+        return jax.lax.scan(body, (s, False), jax.random.split(key, 500))[1]
+
+    owner = np.asarray(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.key(1), 120)))
+    ours = [_first_pass_kept(*_split_owner(o)) for o in owner]
+    share = lambda kept: np.mean([k for k in kept if k is not None])
+    assert sum(k is not None for k in real) >= 100 and sum(k is not None for k in ours) >= 100
+    assert abs(share(ours) - share(real)) < 0.15, (share(ours), share(real))
