@@ -16,7 +16,14 @@ import numpy as np
 from experiments.checkpoints import latest_checkpoint, load_checkpoint, save_checkpoint
 from experiments.cli import UsageError
 from experiments.plots import plot_curves
-from experiments.runfolder import metric_rows, summarise, write_config, write_csv, write_summary
+from experiments.runfolder import (
+    earlier_wall_time,
+    metric_rows,
+    summarise,
+    write_config,
+    write_csv,
+    write_summary,
+)
 from irat_jax import make_train
 from irat_jax.config import TrainConfig
 from irat_jax.parallel import over_runs, usable_devices
@@ -123,6 +130,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         for name in labels:
             write_config(outs[name], configs[name], seeds, name, devices, provenance)
 
+    wall_before = {name: earlier_wall_time(outs[name]) if resume else 0.0 for name in labels}
     part = lambda tree, name: jax.tree.map(lambda x: x[rows_of[name]], tree)
     progress = Progress(first.n_updates, first.steps_per_update, n_runs, quiet)
     t0 = time.perf_counter()
@@ -174,7 +182,10 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         for name in labels:
             ev, out = part(evals, name), outs[name]
             own = status if failed in (None, name) else f"stopped: {failed} non-finite"
-            summaries[name] = summarise(configs[name], seeds, ev, wall, steps_done, own)
+            summaries[name] = summarise(
+                configs[name], seeds, ev, wall, steps_done, own,
+                steps_timed=steps_done - start_block * first.eval_every * first.steps_per_update,
+                wall_before=wall_before[name])
             if len(labels) > 1:  # the program's speed is shared by all its runs
                 summaries[name]["runs_in_program"] = len(labels)
             write_summary(out, summaries[name])

@@ -38,6 +38,12 @@ def prepare_out(out: Path, overwrite: bool):
     out.mkdir(parents=True, exist_ok=True)
 
 
+def earlier_wall_time(out: Path) -> float:
+    """The wall time recorded by the run's earlier parts (0 for a new run)."""
+    path = Path(out) / "summary.json"
+    return float(json.loads(path.read_text()).get("wall_time_s", 0.0)) if path.exists() else 0.0
+
+
 def write_summary(out: Path, summary: dict):
     atomic_write(out / "summary.json", json.dumps(summary, indent=2))
 
@@ -178,11 +184,19 @@ def read_curves(run_dir: Path, columns=("eval/team_return", "eval/exp_individual
                for k in columns}
 
 
-def summarise(config, seeds, evals, wall_s, steps_done, status) -> dict:
-    out = {"status": status, "seeds": seeds, "n_seeds": len(seeds), "wall_time_s": wall_s,
-           "env_steps_per_seed": steps_done,
-           "env_steps_per_s": steps_done * len(seeds) / wall_s if wall_s > 0 else None,
+def summarise(config, seeds, evals, wall_s, steps_done, status, steps_timed=None,
+              wall_before=0.0) -> dict:
+    """``wall_s`` and ``steps_timed`` (env steps per seed, default ``steps_done``) are this
+    process's part of the run; a resumed or extended run passes ``wall_before``, the wall
+    time of its earlier parts. ``env_steps_per_s`` is this part's rate, so that a resumed
+    run is not credited with the steps trained before it."""
+    steps_timed = steps_done if steps_timed is None else steps_timed
+    out = {"status": status, "seeds": seeds, "n_seeds": len(seeds),
+           "wall_time_s": wall_before + wall_s, "env_steps_per_seed": steps_done,
+           "env_steps_per_s": steps_timed * len(seeds) / wall_s if wall_s > 0 else None,
            "metrics": {}}
+    if wall_before:
+        out["this_part"] = {"wall_time_s": wall_s, "env_steps_per_seed": steps_timed}
     for k in EVAL_COLUMNS:
         v = np.asarray(evals[k])
         final_m, final_ci = mean_ci(v[:, -1])

@@ -78,8 +78,16 @@ def test_resume_equals_uninterrupted(finished, tmp_path):
     summary = loop.run(config, 2, 0, out, quiet=True, max_blocks=1, echo=lambda *a: None)
     assert summary["status"] == "interrupted"
     assert len(read_csv(out / "metrics.csv")) == 2 * 2
+    first_wall = summary["wall_time_s"]
     assert run_cli.main(["--resume", str(out), "--quiet"]) == 0
     assert read_csv(out / "metrics.csv") == read_csv(finished / "metrics.csv")
+    # the speed is the resumed part's: 200 of the 300 steps per seed, over its own wall time;
+    # the wall time adds the parts
+    resumed = json.loads((out / "summary.json").read_text())
+    part = resumed["this_part"]
+    assert part["env_steps_per_seed"] == 200 and resumed["env_steps_per_seed"] == 300
+    np.testing.assert_allclose(resumed["env_steps_per_s"], 200 * 2 / part["wall_time_s"])
+    np.testing.assert_allclose(resumed["wall_time_s"], first_wall + part["wall_time_s"])
 
 
 def test_extend_equals_a_run_trained_that_long_at_once(finished, tmp_path):
