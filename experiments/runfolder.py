@@ -195,7 +195,7 @@ def summarise(config, seeds, evals, wall_s, steps_done, status, steps_timed=None
            "wall_time_s": wall_before + wall_s, "env_steps_per_seed": steps_done,
            "env_steps_per_s": steps_timed * len(seeds) / wall_s if wall_s > 0 else None,
            "metrics": {}}
-    if wall_before:
+    if wall_before or steps_timed != steps_done:  # a resumed part, also without earlier records
         out["this_part"] = {"wall_time_s": wall_s, "env_steps_per_seed": steps_timed}
     for k in EVAL_COLUMNS:
         v = np.asarray(evals[k])
