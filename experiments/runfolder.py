@@ -96,13 +96,20 @@ def extended_config(out: Path, steps: int) -> TrainConfig:
 
 def record_extension(out: Path, config: TrainConfig):
     """Rewrite ``config.json`` with ``config``'s budget, and append the old and new budgets
-    and the commit that extends the run to its ``extended`` list."""
+    and the commit that extends the run to its ``extended`` list. The old ``summary.json``
+    is marked ``extending`` (its figures kept), so that an extension killed before it
+    writes its own summary is not taken for a complete run and is resumed."""
     path = Path(out) / "config.json"
     saved = json.loads(path.read_text())
     before = saved["config"]["total_steps"]
     saved["config"] = config.to_dict()
     saved.setdefault("extended", []).append(
         {"from_steps": before, "to_steps": config.total_steps, "commit": source_commit()})
+    summary_path = Path(out) / "summary.json"
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        summary["status"] = "extending"
+        atomic_write(summary_path, json.dumps(summary, indent=2))
     atomic_write(path, json.dumps(saved, indent=2, default=str))
 
 

@@ -340,6 +340,13 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
     assert [r for r in rows if int(r["eval"]) < 3] == read_csv(out / "tr" / "metrics.csv")
     assert json.loads((cont / "tr" / "config.json").read_text())["extended"][0]["to_steps"] \
         == 300
+    # an extension killed before it wrote its summary (here: recorded, never trained) is
+    # not complete, and --continue trains it on instead of keeping it
+    runfolder.record_extension(cont / "tr", config.replace(total_steps=400))
+    assert not runfolder.is_complete(cont / "tr")
+    assert compare.main([{"300": "400"}.get(a, a) for a in longer]) == 0
+    assert len(read_csv(cont / "tr" / "metrics.csv")) == 2 * 5
+    assert json.loads((cont / "tr" / "summary.json").read_text())["env_steps_per_seed"] == 400
     ir_config = (cont / "ir" / "config.json").read_bytes()
     assert compare.main([{"tr": "ir"}.get(a, a) for a in longer]) == 2
     assert (cont / "ir" / "config.json").read_bytes() == ir_config
