@@ -142,6 +142,38 @@ def _gru_bwd(saved, cotangents):
 _gru.defvjp(_gru_fwd, _gru_bwd)
 
 
+@jax.custom_vjp
+def narrow_dot(x, w):
+    """``x @ w`` over ``x``'s last axis, for a ``w [F, A]`` with few columns (an actor head).
+    The value and the input's gradient are autodiff's. The weight's gradient is
+    ``(g^T x)^T``, not autodiff's ``x^T g``: the same products summed in the same order
+    (the trained metrics are bitwise equal), but XLA:CPU's ``[F, A]`` output for a small A
+    runs Eigen's slow narrow-panel path, about 7x slower at ``[2, 1000, 64]`` rows and
+    A = 2 or 5. The barrier keeps XLA from folding the transpose back into the matmul."""
+    return jax.lax.dot_general(x, w, (((x.ndim - 1,), (0,)), ((), ())))
+
+
+def _narrow_dot_fwd(x, w):
+    return narrow_dot(x, w), (x, w)
+
+
+def _narrow_dot_bwd(saved, g):
+    x, w = saved
+    _, x_vjp = jax.vjp(lambda x: jax.lax.dot_general(x, w, (((x.ndim - 1,), (0,)), ((), ()))), x)
+    rows = tuple(range(x.ndim - 1))
+    g_w_t = jax.lax.dot_general(g, x, ((rows, rows), ((), ())))  # [A, F]
+    return x_vjp(g)[0], jax.lax.optimization_barrier(g_w_t).T
+
+
+narrow_dot.defvjp(_narrow_dot_fwd, _narrow_dot_bwd)
+
+
+def _head_dot_general(x, w, dimension_numbers, precision=None, preferred_element_type=None):
+    """``nn.Dense``'s ``dot_general`` for the actor heads: :func:`narrow_dot`."""
+    assert dimension_numbers == (((x.ndim - 1,), (0,)), ((), ())) and precision is None
+    return narrow_dot(x, w)
+
+
 class GRU(nn.Module):
     """One GRU layer (PyTorch's gate equations) stepped over time with episode-start resets.
 
@@ -239,14 +271,14 @@ class Actor(nn.Module):
     def __call__(self, h0, x, start, h_reset=None):
         h, y = trunk(self.hidden, self.activation, self.groups)(h0, x, start, h_reset)
         head = lambda name: nn.Dense(
-            self.action_dim, kernel_init=ortho(0.01), bias_init=nn.initializers.zeros, name=name
+            self.action_dim, kernel_init=ortho(0.01), bias_init=nn.initializers.zeros, name=name,
+            dot_general=_head_dot_general,
         )
         if self.discrete:
             return h, DistParams(head("logits")(y), jnp.zeros(y.shape[:-1] + (0,)))
         mean = head("mean")(y)
         if self.log_std == "state":
-            log_std = jnp.tanh(nn.Dense(self.action_dim, kernel_init=ortho(0.01),
-                                        bias_init=nn.initializers.zeros, name="log_std")(y))
+            log_std = jnp.tanh(head("log_std")(y))
         else:
             log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
             log_std = jnp.broadcast_to(log_std, mean.shape)

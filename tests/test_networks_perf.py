@@ -214,3 +214,30 @@ def test_time_loop_equals_scan(reverse):
         for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
             assert g.shape == w.shape
             np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("shape, action_dim", [((10, 100, 64), 2), ((25, 8, 64), 5), ((7, 3), 1)])
+def test_narrow_dot_gradient_matches_autodiff(shape, action_dim):
+    """The actor heads' matmul (``nets.narrow_dot``): its value and its input's gradient are
+    autodiff's own ops, so exactly equal; its weight gradient, ``(g^T x)^T``, equals
+    autodiff's ``x^T g`` to float rounding (bitwise on the development CPU, where
+    ``tools/bitwise_metrics.py`` checks the trained metrics), also under ``vmap`` over
+    stacked heads as the actors use it."""
+    kx, kw, kg = jax.random.split(jax.random.key(3), 3)
+    x = jax.random.normal(kx, (2, *shape))
+    w = jax.random.normal(kw, (2, shape[-1], action_dim))
+    g = jax.random.normal(kg, (2, *shape[:-1], action_dim))
+
+    def grads(dot):
+        y, vjp = jax.vjp(jax.vmap(dot), x, w)
+        return (y, *vjp(g))
+
+    plain = lambda x, w: x @ w
+    (y0, dx0, dw0), (y1, dx1, dw1) = jax.jit(lambda: grads(plain))(), jax.jit(
+        lambda: grads(nets.narrow_dot))()
+    np.testing.assert_array_equal(y1, y0)
+    np.testing.assert_array_equal(dx1, dx0)
+    np.testing.assert_allclose(dw1, dw0, rtol=1e-5, atol=1e-5)
+    rows = lambda a: np.asarray(a, np.float64).reshape(2, -1, a.shape[-1])
+    want = np.einsum("bkf,bka->bfa", rows(x), rows(g))
+    np.testing.assert_allclose(dw1, want, rtol=1e-4, atol=1e-4)
