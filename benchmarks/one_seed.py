@@ -4,9 +4,7 @@
 sides are timed by the same code, also for commits older than ``bench_train.py``'s current
 imports. It uses only ``preset``, ``make_train``, ``Trainer.init``, ``Trainer.run`` and
 ``TrainConfig.hyper``; nothing from ``experiments`` (whose XLA flags changed over time), so
-both sides run on one CPU device with XLA's scheduler as shipped, and with whatever XLA
-options that commit's own ``import irat_jax`` sets (from 2026-12-16 on, no tree-reduction
-rewrite: ``envs/xla_flags.py``), as a notebook user of that commit would get them.
+both sides run on JAX's defaults: one CPU device, XLA's scheduler as shipped.
 
 What is timed is what ``bench_train.py --seeds 1`` times: ``Trainer.run`` for one evaluation
 block of ``--updates`` updates, jit-compiled, the state carried from run to run. It prints

@@ -9,7 +9,6 @@ See :mod:`envs.core` for the API. This package knows nothing of the learner.
 
 from __future__ import annotations
 
-from envs import xla_flags  # noqa: F401  (first: XLA's flags, before jaxmarl starts JAX)
 from envs.core import ACTION_TYPES, AutoReset, Done, MultiAgentEnv, Rewards, replace_params
 from envs.football import Football
 from envs.mpe import Attack, PredatorPrey, PredatorPreyPositive, Spread

@@ -5,7 +5,6 @@
     state, metrics = jax.jit(jax.vmap(trainer.train))(jax.random.split(key, 4))
 """
 
-import envs.xla_flags  # noqa: F401  (first: XLA's flags, before JAX starts)
 from irat_jax.config import ABLATIONS, BASELINES, METHODS, Hyper, TrainConfig, preset
 from irat_jax.train import Trainer, make_train
 
