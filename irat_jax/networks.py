@@ -142,24 +142,31 @@ def _gru_bwd(saved, cotangents):
 _gru.defvjp(_gru_fwd, _gru_bwd)
 
 
-@jax.custom_vjp
-def narrow_dot(x, w):
-    """``x @ w`` over ``x``'s last axis, for a ``w [F, A]`` with few columns (an actor head).
-    The value and the input's gradient are autodiff's. The weight's gradient is
-    ``(g^T x)^T``, not autodiff's ``x^T g``: the same products summed in the same order
-    (the trained metrics are bitwise equal), but XLA:CPU's ``[F, A]`` output for a small A
-    runs Eigen's slow narrow-panel path, about 7x slower at ``[2, 1000, 64]`` rows and
-    A = 2 or 5. The barrier keeps XLA from folding the transpose back into the matmul."""
+def _dot_last(x, w):
+    """``x @ w`` over ``x``'s last axis, as ``nn.Dense`` computes it."""
     return jax.lax.dot_general(x, w, (((x.ndim - 1,), (0,)), ((), ())))
 
 
+@jax.custom_vjp
+def narrow_dot(x, w):
+    """``x @ w`` over ``x``'s last axis, for a ``w [F, A]`` with few columns (an actor head).
+    The value and the input's gradient are autodiff's own ops. The weight's gradient is
+    ``(g^T x)^T``, not autodiff's ``x^T g``: the same products, equal to float rounding, but
+    XLA:CPU's ``[F, A]`` output for a small A runs Eigen's slow narrow-panel path, about 7x
+    slower at ``[2, 1000, 64]`` rows and A = 2 or 5. The last bits can differ, and training
+    amplifies that: the two-policy methods' metrics are not bitwise those of autodiff's
+    gradient (README, Speed). The barrier keeps XLA from folding the transpose back into
+    the matmul."""
+    return _dot_last(x, w)
+
+
 def _narrow_dot_fwd(x, w):
-    return narrow_dot(x, w), (x, w)
+    return _dot_last(x, w), (x, w)
 
 
 def _narrow_dot_bwd(saved, g):
     x, w = saved
-    _, x_vjp = jax.vjp(lambda x: jax.lax.dot_general(x, w, (((x.ndim - 1,), (0,)), ((), ()))), x)
+    _, x_vjp = jax.vjp(lambda x: _dot_last(x, w), x)
     rows = tuple(range(x.ndim - 1))
     g_w_t = jax.lax.dot_general(g, x, ((rows, rows), ((), ())))  # [A, F]
     return x_vjp(g)[0], jax.lax.optimization_barrier(g_w_t).T
