@@ -61,7 +61,8 @@ def _seeds(run_dir: Path) -> list[int]:
 
 
 def table(folder: Path) -> str:
-    """The markdown table of one scenario's settings, from the run folders alone."""
+    """The markdown table of one scenario's settings, from the run folders alone. A run
+    still in progress (or stopped) is listed with its steps so far, marked unfinished."""
     rows, base = [], {}
     lines = ["| setting | method | env steps | seeds | team return, last tenth | change from "
              "paper |", "|---|---|---|---|---|---|"]
@@ -74,7 +75,8 @@ def table(folder: Path) -> str:
             v, seeds = aggregate.final_return(run_dir), _seeds(run_dir)
             if setting == "paper":
                 base[run_dir.name] = (v, seeds)
-            rows.append((setting, run_dir.name, int(x[-1]), v, seeds))
+            steps = f"{int(x[-1]):,}" + ("" if runfolder.is_complete(run_dir) else " (unfinished)")
+            rows.append((setting, run_dir.name, steps, v, seeds))
     for setting, method, steps, v, seeds in rows:
         m, ci = stats.mean_ci(v)
         change = "-"
@@ -85,7 +87,7 @@ def table(folder: Path) -> str:
             else:
                 d, dci = float(v.mean() - b.mean()), float("nan")
             change = f"{d:+.2f} ± {dci:.2f}"
-        lines.append(f"| {setting} | {method} | {steps:,} | {len(v)} | {m:.2f} ± {ci:.2f} | "
+        lines.append(f"| {setting} | {method} | {steps} | {len(v)} | {m:.2f} ± {ci:.2f} | "
                      f"{change} |")
     return "\n".join(lines) + "\n"
 
