@@ -21,6 +21,7 @@ rliable itself is not used: its ``arch`` dependency does not import with pandas 
 
 from __future__ import annotations
 
+import json
 import textwrap
 from pathlib import Path
 
@@ -98,13 +99,13 @@ def poi_interval(xs: list, ys: list) -> tuple[float, float, float]:
 def collect(folder: Path, reference: str = "irat"):
     """The comparison folders of ``folder`` that hold ``reference`` and another baseline, at
     the budget most of them share: ``(scenarios, {method: [normalised final returns per
-    scenario]})``, for the baselines that every one of those scenarios has at that budget,
-    normalised over those methods only. Ablation folders and runs of another budget are left
-    out, never mixed in."""
-    from irat_jax.config import BASELINES
+    scenario]}, budget)``, for the baselines that every one of those scenarios has at that
+    budget, normalised over those methods only. Ablation folders and runs of another budget
+    are left out, never mixed in.
 
-    def budget(run_dir):
-        return int(runfolder.read_curves(run_dir, ())[0][-1])
+    A budget is a fraction of the scenario's own budget in the paper (:func:`budget`), so
+    that 2M steps of an MPE scenario and 6M of Multiwalker both count as the paper's."""
+    from irat_jax.config import BASELINES
 
     found = {}  # budget -> {folder: [methods finished at that budget]}
     for cmp_dir in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
@@ -116,22 +117,39 @@ def collect(folder: Path, reference: str = "irat"):
         if len(same) > 1:
             found.setdefault(b, {})[cmp_dir] = same
     if not found:
-        return [], {}
-    dirs = max(found.values(), key=len)
+        return [], {}, None
+    b, dirs = max(found.items(), key=lambda kv: len(kv[1]))
     methods = [m for m in BASELINES if all(m in ms for ms in dirs.values())]
     tasks = {}
     for d in dirs:
         scores = final_returns(d)
         tasks[d.name] = normalise({m: scores[m] for m in methods})
-    return list(tasks), {m: [tasks[s][m] for s in tasks] for m in methods}
+    return list(tasks), {m: [tasks[s][m] for s in tasks] for m in methods}, b
+
+
+def budget(run_dir: Path) -> float:
+    """The env steps a run trained, as a fraction of its scenario's budget in the paper
+    (the preset's ``total_steps``), rounded to 3 digits: 1.0 is the paper's budget."""
+    from irat_jax.config import preset
+
+    saved = json.loads((Path(run_dir) / "config.json").read_text())["config"]
+    steps = runfolder.read_curves(run_dir, ())[0][-1]
+    paper = preset(saved["scenario"], saved.get("action")).total_steps
+    return round(float(steps) / paper, 3)
+
+
+def describe(b: float) -> str:
+    """``budget``'s fraction in words, for the aggregate's heading."""
+    return "the paper's budget" if b == 1.0 else f"{b:.3g} of the paper's budget"
 
 
 def table(folder: Path, reference: str = "irat") -> str | None:
     """The aggregate as markdown, or None if ``folder`` has no comparison with IRAT."""
-    scenarios, by_method = collect(folder, reference)
+    scenarios, by_method, b = collect(folder, reference)
     if not by_method or len(by_method) < 2:
         return None
-    lines = [f"## Aggregate over {len(scenarios)} scenario(s): {', '.join(scenarios)}",
+    lines = [f"## Aggregate over {len(scenarios)} scenario(s) at {describe(b)} each: "
+             f"{', '.join(scenarios)}",
              "",
              f"Normalised final team return (min-max per scenario over every run), "
              f"stratified bootstrap 95% intervals, {REPS:,} resamples.",
@@ -149,7 +167,7 @@ def table(folder: Path, reference: str = "irat") -> str | None:
 
 def figure(folder: Path, path: Path, reference: str = "irat") -> bool:
     """IQM per method and P(reference > baseline), with their intervals, as one figure."""
-    scenarios, by_method = collect(folder, reference)
+    scenarios, by_method, b = collect(folder, reference)
     if len(by_method) < 2:
         return False
     import matplotlib
@@ -174,7 +192,7 @@ def figure(folder: Path, path: Path, reference: str = "irat") -> bool:
     b.axvline(0.5, color="grey", lw=0.8, ls="--")
     a.invert_yaxis()
     b.invert_yaxis()
-    title = f"{len(scenarios)} scenario(s): {', '.join(scenarios)}"
+    title = f"{len(scenarios)} scenario(s) at {describe(b)} each: {', '.join(scenarios)}"
     fig.suptitle(textwrap.fill(title, 110) + "\nstratified bootstrap 95% intervals",
                  fontsize=9)
     fig.tight_layout()

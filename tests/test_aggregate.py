@@ -4,6 +4,8 @@ stay in [0, 1], and collapse when every resample gives the same value)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -43,3 +45,40 @@ def test_intervals_hold_the_estimate_and_stay_in_range():
 def test_one_run_gives_no_interval_rather_than_an_error():
     p, lo, hi = aggregate.poi_interval([np.array([2.0])], [np.array([0.0, 1.0])])
     assert p == 1.0 and np.isnan(lo) and np.isnan(hi)
+
+
+def _complete_run(run_dir, scenario, steps, finals):
+    """A finished run folder whose seeds' team return is ``finals[s]`` at every evaluation."""
+    from experiments import runfolder
+
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps(
+        {"config": {"scenario": scenario, "action": "continuous"}}))
+    (run_dir / "summary.json").write_text(json.dumps({"status": "complete"}))
+    rows = [{"seed": s, "eval": e, "env_steps": steps * e // 10, "eval/team_return": v,
+             "eval/exp_individual_reward": 1.0}
+            for s, v in enumerate(finals) for e in range(11)]
+    runfolder.write_csv(run_dir / "metrics.csv", rows)
+
+
+def test_aggregate_pools_scenarios_at_the_same_fraction_of_their_paper_budget(tmp_path):
+    """2M steps of Spread and 6M of Multiwalker are both the paper's budget and are pooled;
+    Attack at 500k (a quarter of its budget) is left out, not mixed in."""
+    _complete_run(tmp_path / "spread-continuous" / "irat", "spread", 2_000_000, [3.0, 5.0])
+    _complete_run(tmp_path / "spread-continuous" / "ir", "spread", 2_000_000, [1.0, 1.0])
+    _complete_run(tmp_path / "multiwalker-continuous" / "irat", "multiwalker", 6_000_000,
+                  [-10.0, 30.0])
+    _complete_run(tmp_path / "multiwalker-continuous" / "ir", "multiwalker", 6_000_000,
+                  [10.0, -10.0])
+    _complete_run(tmp_path / "attack-continuous" / "irat", "attack", 500_000, [9.0, 9.0])
+    _complete_run(tmp_path / "attack-continuous" / "ir", "attack", 500_000, [0.0, 0.0])
+    scenarios, by_method, b = aggregate.collect(tmp_path)
+    assert scenarios == ["multiwalker-continuous", "spread-continuous"] and b == 1.0
+    # min-max per scenario: Spread 1..5, Multiwalker -10..30
+    np.testing.assert_allclose(by_method["irat"][0], [0.0, 1.0])
+    np.testing.assert_allclose(by_method["ir"][0], [0.5, 0.0])
+    np.testing.assert_allclose(by_method["irat"][1], [0.5, 1.0])
+    np.testing.assert_allclose(by_method["ir"][1], [0.0, 0.0])
+    assert "at the paper's budget each: multiwalker-continuous, spread-continuous" in (
+        aggregate.table(tmp_path))
+    assert aggregate.describe(0.25) == "0.25 of the paper's budget"
