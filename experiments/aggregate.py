@@ -96,19 +96,20 @@ def poi_interval(xs: list, ys: list) -> tuple[float, float, float]:
     return point, low, high
 
 
-def collect(folder: Path, reference: str = "irat"):
-    """The comparison folders of ``folder`` that hold ``reference`` and another baseline, at
-    the budget most of them share: ``(scenarios, {method: [normalised final returns per
-    scenario]}, budget)``, for the baselines that every one of those scenarios has at that
-    budget, normalised over those methods only. Ablation folders and runs of another budget
-    are left out, never mixed in.
+def collect(folders, reference: str = "irat"):
+    """The comparison folders of ``folders`` (one result folder, or several) that hold
+    ``reference`` and another baseline, at the budget most of them share: ``(scenarios,
+    {method: [normalised final returns per scenario]}, budget)``, for the baselines that
+    every one of those scenarios has at that budget, normalised over those methods only.
+    Ablation folders and runs of another budget are left out, never mixed in.
 
     A budget is a fraction of the scenario's own budget in the paper (:func:`budget`), so
     that 2M steps of an MPE scenario and 6M of Multiwalker both count as the paper's."""
     from irat_jax.config import BASELINES
 
     found = {}  # budget -> {folder: [methods finished at that budget]}
-    for cmp_dir in sorted(p for p in Path(folder).iterdir() if p.is_dir()):
+    folders = [Path(folders)] if isinstance(folders, (str, Path)) else list(map(Path, folders))
+    for cmp_dir in (p for f in folders for p in sorted(q for q in f.iterdir() if q.is_dir())):
         runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and runfolder.is_complete(p)]
         if reference not in {p.name for p in runs}:
             continue
@@ -121,9 +122,11 @@ def collect(folder: Path, reference: str = "irat"):
     b, dirs = max(found.items(), key=lambda kv: len(kv[1]))
     methods = [m for m in BASELINES if all(m in ms for ms in dirs.values())]
     tasks = {}
-    for d in dirs:
+    names = [d.name for d in dirs]
+    for d in dirs:  # a scenario's name, or its folder's too where two folders share it
         scores = final_returns(d)
-        tasks[d.name] = normalise({m: scores[m] for m in methods})
+        name = d.name if names.count(d.name) == 1 else f"{d.parent.name}/{d.name}"
+        tasks[name] = normalise({m: scores[m] for m in methods})
     return list(tasks), {m: [tasks[s][m] for s in tasks] for m in methods}, b
 
 
@@ -143,9 +146,9 @@ def describe(b: float) -> str:
     return "the paper's budget" if b == 1.0 else f"{b:.3g} of the paper's budget"
 
 
-def table(folder: Path, reference: str = "irat") -> str | None:
-    """The aggregate as markdown, or None if ``folder`` has no comparison with IRAT."""
-    scenarios, by_method, b = collect(folder, reference)
+def table(folders, reference: str = "irat") -> str | None:
+    """The aggregate as markdown, or None if ``folders`` hold no comparison with IRAT."""
+    scenarios, by_method, b = collect(folders, reference)
     if not by_method or len(by_method) < 2:
         return None
     lines = [f"## Aggregate over {len(scenarios)} scenario(s) at {describe(b)} each: "
@@ -165,9 +168,9 @@ def table(folder: Path, reference: str = "irat") -> str | None:
     return "\n".join(lines) + "\n"
 
 
-def figure(folder: Path, path: Path, reference: str = "irat") -> bool:
+def figure(folders, path: Path, reference: str = "irat") -> bool:
     """IQM per method and P(reference > baseline), with their intervals, as one figure."""
-    scenarios, by_method, b = collect(folder, reference)
+    scenarios, by_method, budget_ = collect(folders, reference)
     if len(by_method) < 2:
         return False
     import matplotlib
@@ -192,7 +195,7 @@ def figure(folder: Path, path: Path, reference: str = "irat") -> bool:
     b.axvline(0.5, color="grey", lw=0.8, ls="--")
     a.invert_yaxis()
     b.invert_yaxis()
-    title = f"{len(scenarios)} scenario(s) at {describe(b)} each: {', '.join(scenarios)}"
+    title = f"{len(scenarios)} scenario(s) at {describe(budget_)} each: {', '.join(scenarios)}"
     fig.suptitle(textwrap.fill(title, 110) + "\nstratified bootstrap 95% intervals",
                  fontsize=9)
     fig.tight_layout()

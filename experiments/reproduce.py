@@ -56,17 +56,19 @@ def _run_dirs(cmp_dir: Path) -> list[Path]:
                   key=lambda p: (_ORDER.get(p.name, len(_ORDER)), p.name))
 
 
-def redraw(folder: Path, smooth: int = 1) -> int:
-    """Re-draw every comparison figure under ``folder`` from its committed metrics.csv files,
-    the methods in the order of the paper's legends, each seed's curve a trailing mean over
-    ``smooth`` evaluations."""
-    if not folder.is_dir():
-        print(f"error: --figures {folder}: not a folder", file=sys.stderr)
-        return 2
+def redraw(*folders: Path, smooth: int = 1) -> int:
+    """Re-draw every comparison figure under each of ``folders`` from its committed
+    metrics.csv files, the methods in the order of the paper's legends, each seed's curve a
+    trailing mean over ``smooth`` evaluations; and the aggregate over all of them, in the
+    first folder's ``aggregate.png``."""
+    for folder in folders:
+        if not folder.is_dir():
+            print(f"error: --figures {folder}: not a folder", file=sys.stderr)
+            return 2
     n = 0
-    if aggregate.figure(folder, folder / "aggregate.png"):
+    if aggregate.figure(folders, folders[0] / "aggregate.png"):
         n += 1
-    for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
+    for cmp_dir in _comparisons(folders):
         curves = {}
         for run_dir in _run_dirs(cmp_dir):
             x, ev = runfolder.read_curves(run_dir)
@@ -84,8 +86,13 @@ def redraw(folder: Path, smooth: int = 1) -> int:
                                        {m: curves[m] for m in methods}, f"{title}: {panel}",
                                        smooth)
                     n += 1
-    print(f"re-drew {n} figure(s) under {folder}")
+    print(f"re-drew {n} figure(s) under {', '.join(map(str, folders))}")
     return 0
+
+
+def _comparisons(folders) -> list[Path]:
+    """The comparison folders (one per scenario) of each result folder, in order."""
+    return [p for folder in folders for p in sorted(q for q in folder.iterdir() if q.is_dir())]
 
 
 # Figure 4 (football): the evaluation's counts per game of 3,000 steps, pi_T's.
@@ -159,19 +166,21 @@ def _pm(x, digits):
     return f"{m:.{digits}f} ± {ci:.{digits}f}"
 
 
-def tables(folder: Path) -> int:
-    """Print, for each comparison folder under ``folder``, the markdown table of
+def tables(*folders: Path) -> int:
+    """Print, for each comparison folder under each of ``folders``, the markdown table of
     docs/RESULTS.md from its metrics.csv files. Per seed: the mean team return over the
     evaluations that close the last tenth of the run (pi_T; and pi_I, which differs only for
     IRAT and its ablations), the same over the whole run, the exp individual reward over the
-    last tenth, and the final evaluation. Then mean ± 95% t-interval over the seeds."""
+    last tenth, and the final evaluation. Then mean ± 95% t-interval over the seeds. Last,
+    the aggregate over every comparison of every folder (:mod:`experiments.aggregate`)."""
     cols = ("eval/team_return", "eval/team_return_individual_policy",
             "eval/exp_individual_reward")
-    if not folder.is_dir():
-        print(f"error: --tables {folder}: not a folder", file=sys.stderr)
-        return 2
+    for folder in folders:
+        if not folder.is_dir():
+            print(f"error: --tables {folder}: not a folder", file=sys.stderr)
+            return 2
     n = 0
-    for cmp_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
+    for cmp_dir in _comparisons(folders):
         runs = _run_dirs(cmp_dir)
         if not runs:
             continue
@@ -188,24 +197,26 @@ def tables(folder: Path) -> int:
                          f"{_pm(ind[:, last].mean(1), 3)} | {_pm(team[:, -1], digits)} |")
         steps = " or ".join(f"{b:,}" for b in sorted(budgets))
         mixed = " (runs of different lengths!)" if len(budgets) > 1 else ""
-        print(f"## {cmp_dir.name}: {team.shape[0]} seeds, {steps} env steps{mixed}, "
+        name = cmp_dir.name if len(folders) == 1 else f"{cmp_dir.parent.name}/{cmp_dir.name}"
+        print(f"## {name}: {team.shape[0]} seeds, {steps} env steps{mixed}, "
               f"last tenth = {int(last.sum())} evaluations\n\n{TABLE_HEAD}")
         print("\n".join(lines) + "\n")
         if all(_logged(r, FIGURE4) for r in runs):
-            print(f"### {cmp_dir.name}: figure 4, counts per game (pi_T)\n\n"
+            print(f"### {name}: figure 4, counts per game (pi_T)\n\n"
                   f"{_figure4_table(runs)}\n")
         counted = [r for r in runs if _logged(r, WINS)]
         if counted:  # runs made before the env counted battles have no win rate
             missing = [r.name for r in runs if r not in counted]
             note = (f"\n\nNot counted (runs made before the battle count existed): "
                     f"{', '.join(missing)}." if missing else "")
-            print(f"### {cmp_dir.name}: figure 6, SMAC's win rate (pi_T)\n\n"
+            print(f"### {name}: figure 6, SMAC's win rate (pi_T)\n\n"
                   f"{_figure6_table(counted)}{note}\n")
         n += 1
     if not n:
-        print(f"error: no result folders under {folder}", file=sys.stderr)
+        print(f"error: no result folders under {', '.join(map(str, folders))}",
+              file=sys.stderr)
         return 2
-    summary = aggregate.table(folder)
+    summary = aggregate.table(folders)
     if summary:
         print(summary)
     return 0
@@ -232,10 +243,12 @@ def main(argv=None) -> int:
                          "(compare --fuse); auto: on a GPU or TPU, not on a CPU, where "
                          "separate 4-seed programs sharded over the cores are faster "
                          "(default: %(default)s)")
-    ap.add_argument("--figures", default=None, metavar="DIR",
-                    help="only re-draw the figures of the result folders in DIR")
-    ap.add_argument("--tables", default=None, metavar="DIR",
-                    help="only print the result tables of the result folders in DIR")
+    ap.add_argument("--figures", default=None, nargs="+", metavar="DIR",
+                    help="only re-draw the figures of the result folders in each DIR, and "
+                         "one aggregate over all of them (in the first DIR's aggregate.png)")
+    ap.add_argument("--tables", default=None, nargs="+", metavar="DIR",
+                    help="only print the result tables of the result folders in each DIR, "
+                         "then one aggregate over all of them")
     ap.add_argument("--smooth", type=int, default=1, metavar="K",
                     help="with --figures: draw each seed's curve as a trailing mean over K "
                          "evaluations (default: %(default)s, the raw evaluations)")
@@ -243,9 +256,9 @@ def main(argv=None) -> int:
     if args.smooth < 1:
         ap.error(f"--smooth {args.smooth}: must be a whole number of evaluations, 1 or more")
     if args.tables:
-        return tables(Path(args.tables))
+        return tables(*map(Path, args.tables))
     if args.figures:
-        return redraw(Path(args.figures), args.smooth)
+        return redraw(*map(Path, args.figures), smooth=args.smooth)
     steps = BUDGETS[args.budget]
     fuse = args.fuse == "yes" or (args.fuse == "auto" and jax.default_backend() != "cpu")
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]

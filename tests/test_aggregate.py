@@ -56,7 +56,7 @@ def _complete_run(run_dir, scenario, steps, finals):
         {"config": {"scenario": scenario, "action": "continuous"}}))
     (run_dir / "summary.json").write_text(json.dumps({"status": "complete"}))
     rows = [{"seed": s, "eval": e, "env_steps": steps * e // 10, "eval/team_return": v,
-             "eval/exp_individual_reward": 1.0}
+             "eval/team_return_individual_policy": v, "eval/exp_individual_reward": 1.0}
             for s, v in enumerate(finals) for e in range(11)]
     runfolder.write_csv(run_dir / "metrics.csv", rows)
 
@@ -82,3 +82,24 @@ def test_aggregate_pools_scenarios_at_the_same_fraction_of_their_paper_budget(tm
     assert "at the paper's budget each: multiwalker-continuous, spread-continuous" in (
         aggregate.table(tmp_path))
     assert aggregate.describe(0.25) == "0.25 of the paper's budget"
+
+
+def test_tables_of_several_folders_end_with_one_aggregate_over_all(tmp_path, capsys):
+    """``reproduce --tables A B``: each folder's tables, then one aggregate over both."""
+    from experiments import reproduce
+
+    a, b = tmp_path / "results-2m", tmp_path / "results-smax"
+    for folder, scenario, steps in ((a, "spread", 2_000_000), (b, "multiwalker", 6_000_000)):
+        _complete_run(folder / f"{scenario}-continuous" / "irat", scenario, steps, [3.0, 5.0])
+        _complete_run(folder / f"{scenario}-continuous" / "ir", scenario, steps, [1.0, 2.0])
+    assert aggregate.collect([a, b])[0] == ["spread-continuous", "multiwalker-continuous"]
+    assert reproduce.main(["--tables", str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    assert "## results-2m/spread-continuous: 2 seeds" in out
+    assert "## results-smax/multiwalker-continuous: 2 seeds" in out
+    assert out.count("## Aggregate") == 1 and "Aggregate over 2 scenario(s)" in out
+    # every IRAT run (3, 5) above every IR run (1, 2) in both scenarios: P(irat > ir) = 1
+    assert "| ir | " in out and "| 1.00 [1.00, 1.00] |" in out
+    assert reproduce.main(["--tables", str(a), str(tmp_path / "missing")]) == 2
+    assert reproduce.main(["--figures", str(a), str(b)]) == 0
+    assert (a / "aggregate.png").stat().st_size > 0 and not (b / "aggregate.png").exists()
