@@ -175,10 +175,16 @@ def write_csv(path: Path, rows: list[dict]):
     atomic_write(path, buf.getvalue())
 
 
+def read_rows(run_dir: Path) -> list[dict]:
+    """A run folder's ``metrics.csv`` as rows of strings, as written."""
+    with (Path(run_dir) / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
 def read_curves(run_dir: Path, columns=("eval/team_return", "eval/exp_individual_reward")):
     """A run folder's evaluations from its ``metrics.csv``: ``(env_steps [E], {column:
     [S, E]})`` with one row per seed, in seed order."""
-    rows = list(csv.DictReader((Path(run_dir) / "metrics.csv").open()))
+    rows = read_rows(run_dir)
     seeds = sorted({int(r["seed"]) for r in rows})
     by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in seeds}
     n_e = {len(v) for v in by_seed.values()}

@@ -518,3 +518,49 @@ def test_reproduce_checks_scenarios_before_writing(tmp_path, capsys):
     assert reproduce.main(["--scenarios", "multiwalker", "--actions", "discrete",
                            "--out", str(out)]) == 2
     assert not out.exists()
+
+
+def test_merged_seeds_equal_the_seeds_trained_in_one_run(finished, tmp_path, capsys):
+    """Seeds 0 and 1 trained in two runs of one seed each, merged, give the metrics.csv of
+    the 2-seed run, row for row; merging refuses overlapping seeds, other configurations and
+    unfinished runs in one line each, before writing anything."""
+    from experiments import merge_seeds
+
+    one = list(TINY)
+    one[one.index("--seeds") + 1] = "1"
+    for seed in (0, 1):
+        assert run_cli.main(one + ["--seed", str(seed), "--out", str(tmp_path / f"s{seed}")]) == 0
+    out = tmp_path / "merged"
+    assert merge_seeds.main([str(tmp_path / "s0"), str(tmp_path / "s1"), "--out", str(out)]) == 0
+    assert read_csv(out / "metrics.csv") == read_csv(finished / "metrics.csv")
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["seeds"] == [0, 1] and [m["seeds"] for m in saved["merged_from"]] == [[0], [1]]
+    merged, whole = (json.loads((d / "summary.json").read_text()) for d in (out, finished))
+    assert merged["status"] == "complete" and merged["n_seeds"] == 2
+    assert merged["metrics"] == whole["metrics"]
+    # comparison folders: every method both hold is merged into OUT/<method>
+    for seed, cmp_dir in ((0, tmp_path / "cmp0"), (1, tmp_path / "cmp1")):
+        shutil.copytree(tmp_path / f"s{seed}", cmp_dir / "irat")
+    shutil.copytree(tmp_path / "s0", tmp_path / "cmp0" / "ir")  # in one folder only: left out
+    assert merge_seeds.main([str(tmp_path / "cmp0"), str(tmp_path / "cmp1"), "--out",
+                             str(tmp_path / "cmp")]) == 0
+    assert [p.name for p in (tmp_path / "cmp").iterdir()] == ["irat"]
+    assert read_csv(tmp_path / "cmp" / "irat" / "metrics.csv") == read_csv(
+        finished / "metrics.csv")
+    capsys.readouterr()
+    never = tmp_path / "never"
+    assert merge_seeds.main([str(tmp_path / "s0"), str(tmp_path / "s0"), "--out",
+                             str(never)]) == 2
+    assert "seed 0 is in both" in capsys.readouterr().err
+    other = tmp_path / "other"
+    shutil.copytree(tmp_path / "s1", other)
+    rec = json.loads((other / "config.json").read_text())
+    rec["config"]["lr"] = 1.0
+    (other / "config.json").write_text(json.dumps(rec))
+    assert merge_seeds.main([str(tmp_path / "s0"), str(other), "--out", str(never)]) == 2
+    err = capsys.readouterr().err
+    assert "config differs" in err and "in lr;" in err and err.count("\n") == 1
+    (other / "summary.json").write_text(json.dumps({"status": "running"}))
+    assert merge_seeds.main([str(tmp_path / "s0"), str(other), "--out", str(never)]) == 2
+    assert "not complete" in capsys.readouterr().err
+    assert not never.exists()
