@@ -96,18 +96,15 @@ def poi_interval(xs: list, ys: list) -> tuple[float, float, float]:
     return point, low, high
 
 
-def collect(folders, reference: str = "irat"):
-    """The comparison folders of ``folders`` (one result folder, or several) that hold
-    ``reference`` and another baseline, at the budget most of them share: ``(scenarios,
-    {method: [normalised final returns per scenario]}, budget)``, for the baselines that
-    every one of those scenarios has at that budget, normalised over those methods only.
-    Ablation folders and runs of another budget are left out, never mixed in.
-
-    A budget is a fraction of the scenario's own budget in the paper (:func:`budget`), so
-    that 2M steps of an MPE scenario and 6M of Multiwalker both count as the paper's."""
+def groups(folders, reference: str = "irat") -> dict[float, dict[Path, list[str]]]:
+    """``{budget: {comparison folder: [methods]}}``: the comparison folders of ``folders``
+    (one result folder, or several) that hold ``reference`` and another baseline finished
+    at one budget, grouped by that budget. A budget is a fraction of the scenario's own
+    budget in the paper (:func:`budget`), so that 2M steps of an MPE scenario and 6M of
+    Multiwalker both count as the paper's. Ablation folders are left out."""
     from irat_jax.config import BASELINES
 
-    found = {}  # budget -> {folder: [methods finished at that budget]}
+    found = {}
     folders = [Path(folders)] if isinstance(folders, (str, Path)) else list(map(Path, folders))
     for cmp_dir in (p for f in folders for p in sorted(q for q in f.iterdir() if q.is_dir())):
         runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and runfolder.is_complete(p)]
@@ -117,9 +114,21 @@ def collect(folders, reference: str = "irat"):
         same = [p.name for p in runs if budget(p) == b]
         if len(same) > 1:
             found.setdefault(b, {})[cmp_dir] = same
+    return found
+
+
+def collect(folders, reference: str = "irat", at: float | None = None):
+    """One budget group of :func:`groups` (``at``, default the one with the most
+    scenarios): ``(scenarios, {method: [normalised final returns per scenario]}, budget)``
+    for the baselines that every one of its scenarios has, normalised over those methods
+    only. Runs of another budget are left out, never mixed in."""
+    from irat_jax.config import BASELINES
+
+    found = groups(folders, reference)
     if not found:
         return [], {}, None
-    b, dirs = max(found.items(), key=lambda kv: len(kv[1]))
+    b = max(found, key=lambda k: len(found[k])) if at is None else at
+    dirs = found[b]
     methods = [m for m in BASELINES if all(m in ms for ms in dirs.values())]
     tasks = {}
     names = [d.name for d in dirs]
@@ -147,8 +156,18 @@ def describe(b: float) -> str:
 
 
 def table(folders, reference: str = "irat") -> str | None:
-    """The aggregate as markdown, or None if ``folders`` hold no comparison with IRAT."""
-    scenarios, by_method, b = collect(folders, reference)
+    """The aggregate of every budget group with two or more scenarios (or of the largest
+    group, where none has two), as markdown; None if ``folders`` hold no comparison with
+    IRAT and another baseline."""
+    found = groups(folders, reference)
+    several = [b for b in sorted(found) if len(found[b]) > 1]
+    tables = [_table(folders, reference, b) for b in several or [None]]
+    tables = [t for t in tables if t]
+    return "\n".join(tables) if tables else None
+
+
+def _table(folders, reference: str, at: float | None) -> str | None:
+    scenarios, by_method, b = collect(folders, reference, at)
     if not by_method or len(by_method) < 2:
         return None
     lines = [f"## Aggregate over {len(scenarios)} scenario(s) at {describe(b)} each: "

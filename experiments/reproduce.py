@@ -27,7 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from experiments import aggregate, compare, plots, runfolder, stats
+from experiments import aggregate, compare, plots, runfolder, sensitivity, stats
 from irat_jax import ABLATIONS, BASELINES
 from irat_jax.config import VARIANTS, check_problem, preset
 
@@ -182,6 +182,11 @@ def tables(*folders: Path) -> int:
     n = 0
     for cmp_dir in _comparisons(folders):
         runs = _run_dirs(cmp_dir)
+        name = cmp_dir.name if len(folders) == 1 else f"{cmp_dir.parent.name}/{cmp_dir.name}"
+        if not runs and any((cmp_dir / s).is_dir() for s in sensitivity.SETTINGS):
+            print(f"## {name}: the sensitivity table\n\n{sensitivity.table(cmp_dir)}\n")
+            n += 1
+            continue
         if not runs:
             continue
         lines, budgets = [], set()
@@ -197,9 +202,15 @@ def tables(*folders: Path) -> int:
                          f"{_pm(ind[:, last].mean(1), 3)} | {_pm(team[:, -1], digits)} |")
         steps = " or ".join(f"{b:,}" for b in sorted(budgets))
         mixed = " (runs of different lengths!)" if len(budgets) > 1 else ""
-        name = cmp_dir.name if len(folders) == 1 else f"{cmp_dir.parent.name}/{cmp_dir.name}"
+        unfinished = [r.name for r in runs if (r / "config.json").exists()
+                      and not runfolder.is_complete(r)]
+        mixed += f" (unfinished: {', '.join(unfinished)})" if unfinished else ""
+        named = {runfolder.configuration(r) for r in runs}
+        config = (named.pop() if len(named) == 1 else
+                  "; ".join(f"{r.name}: {runfolder.configuration(r)}" for r in runs))
         print(f"## {name}: {team.shape[0]} seeds, {steps} env steps{mixed}, "
-              f"last tenth = {int(last.sum())} evaluations\n\n{TABLE_HEAD}")
+              f"last tenth = {int(last.sum())} evaluations; configuration: {config}\n\n"
+              f"{TABLE_HEAD}")
         print("\n".join(lines) + "\n")
         if all(_logged(r, FIGURE4) for r in runs):
             print(f"### {name}: figure 4, counts per game (pi_T)\n\n"

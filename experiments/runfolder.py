@@ -65,6 +65,29 @@ def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:
     return TrainConfig.from_dict(saved["config"]), list(saved["seeds"])
 
 
+def configuration(run_dir: Path) -> str:
+    """The configuration a run folder trained, by name: its variant (as recorded, or, for
+    folders older than that record, the variant whose preset it is closest to) and every
+    field that differs from that variant's preset, the budget aside:
+    ``"--variant paper, scale_schedules=True"``."""
+    import dataclasses
+
+    from irat_jax.config import VARIANTS, preset
+
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        return "not recorded (no config.json)"
+    record = json.loads(path.read_text())
+    config = TrainConfig.from_dict(record["config"])
+    named = []
+    for v in [record["variant"]] if "variant" in record else VARIANTS:
+        base = preset(config.scenario, config.action, config.method, variant=v)
+        diff = [f"{f.name}={getattr(config, f.name)}" for f in dataclasses.fields(config)
+                if f.name != "total_steps" and getattr(config, f.name) != getattr(base, f.name)]
+        named.append((len(diff), ", ".join([f"--variant {v}", *diff])))
+    return min(named)[1]
+
+
 def is_complete(run_dir: Path) -> bool:
     """A finished run: its summary.json says complete (a run in progress is not)."""
     path = Path(run_dir) / "summary.json"

@@ -103,3 +103,18 @@ def test_tables_of_several_folders_end_with_one_aggregate_over_all(tmp_path, cap
     assert reproduce.main(["--tables", str(a), str(tmp_path / "missing")]) == 2
     assert reproduce.main(["--figures", str(a), str(b)]) == 0
     assert (a / "aggregate.png").stat().st_size > 0 and not (b / "aggregate.png").exists()
+
+
+def test_each_budget_with_two_scenarios_gets_its_own_aggregate(tmp_path):
+    """Two scenarios at the paper's budget and two at a quarter of it: two aggregates, each
+    over its own pair, never one over all four."""
+    for scenario, steps in (("spread", 2_000_000), ("attack", 2_000_000),
+                            ("predator_prey", 500_000), ("multiwalker", 1_500_000)):
+        for method, finals in (("irat", [3.0, 5.0]), ("ir", [1.0, 2.0])):
+            _complete_run(tmp_path / f"{scenario}-continuous" / method, scenario, steps, finals)
+    text = aggregate.table(tmp_path)
+    assert text.count("## Aggregate") == 2
+    assert ("over 2 scenario(s) at 0.25 of the paper's budget each: "
+            "multiwalker-continuous, predator_prey-continuous") in text
+    assert ("over 2 scenario(s) at the paper's budget each: attack-continuous, "
+            "spread-continuous") in text

@@ -564,3 +564,31 @@ def test_merged_seeds_equal_the_seeds_trained_in_one_run(finished, tmp_path, cap
     assert merge_seeds.main([str(tmp_path / "s0"), str(other), "--out", str(never)]) == 2
     assert "not complete" in capsys.readouterr().err
     assert not never.exists()
+
+
+def test_tables_name_the_configuration_and_print_sensitivity_tables(tmp_path, capsys):
+    """Each table's heading names the configuration: the recorded variant and the fields
+    that differ from its preset, or, for a folder without the record, the closest variant.
+    A run without a summary is marked unfinished; a sensitivity folder prints its table."""
+    rows = [{"seed": s, "eval": e, "env_steps": 250_000 * e, "eval/team_return": 1.0 + s,
+             "eval/team_return_individual_policy": 1.0, "eval/exp_individual_reward": 0.5}
+            for s in (0, 1) for e in range(9)]
+    scaled = cli.build_config("spread", "irat", "continuous", 2_000_000, None, "paper",
+                              {"scale_schedules": True})
+    mean = cli.build_config("spread", "ir", "continuous", 2_000_000, None, "reference", {})
+    for folder, config, record in ((tmp_path / "res" / "spread-continuous" / "irat", scaled,
+                                    {"variant": "paper"}),
+                                   (tmp_path / "old" / "spread-continuous" / "ir", mean, {})):
+        folder.mkdir(parents=True)
+        (folder / "config.json").write_text(json.dumps({"config": config.to_dict(), **record}))
+        runfolder.write_csv(folder / "metrics.csv", rows)
+    (tmp_path / "res" / "spread-continuous" / "irat" / "summary.json").write_text(
+        json.dumps({"status": "complete"}))
+    sens = tmp_path / "sens" / "spread-continuous" / "paper" / "irat"
+    shutil.copytree(tmp_path / "res" / "spread-continuous" / "irat", sens)
+    assert reproduce.main(["--tables", *(str(tmp_path / f) for f in ("res", "old", "sens"))]) == 0
+    heads = [line for line in capsys.readouterr().out.splitlines() if line.startswith("## ")]
+    assert heads[0].endswith("configuration: --variant paper, scale_schedules=True")
+    assert "(unfinished: ir)" in heads[1] and heads[1].endswith(
+        "configuration: --variant reference")
+    assert heads[2] == "## sens/spread-continuous: the sensitivity table"
