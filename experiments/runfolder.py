@@ -78,12 +78,15 @@ def configuration(run_dir: Path) -> str:
     if not path.exists():
         return "not recorded (no config.json)"
     record = json.loads(path.read_text())
-    config = TrainConfig.from_dict(record["config"])
+    saved = {"action": preset(record["config"]["scenario"]).action, **record["config"]}
+    config = TrainConfig.from_dict(saved)
+    recorded = [f.name for f in dataclasses.fields(config)  # the fields the folder records
+                if f.name in record["config"] and f.name != "total_steps"]
     named = []
     for v in [record["variant"]] if "variant" in record else VARIANTS:
         base = preset(config.scenario, config.action, config.method, variant=v)
-        diff = [f"{f.name}={getattr(config, f.name)}" for f in dataclasses.fields(config)
-                if f.name != "total_steps" and getattr(config, f.name) != getattr(base, f.name)]
+        diff = [f"{k}={getattr(config, k)}" for k in recorded
+                if getattr(config, k) != getattr(base, k)]
         named.append((len(diff), ", ".join([f"--variant {v}", *diff])))
     return min(named)[1]
 
