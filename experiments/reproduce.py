@@ -168,13 +168,9 @@ def _pm(x, digits):
 
 def tables(*folders: Path) -> int:
     """Print, for each comparison folder under each of ``folders``, the markdown table of
-    docs/RESULTS.md from its metrics.csv files. Per seed: the mean team return over the
-    evaluations that close the last tenth of the run (pi_T; and pi_I, which differs only for
-    IRAT and its ablations), the same over the whole run, the exp individual reward over the
-    last tenth, and the final evaluation. Then mean ± 95% t-interval over the seeds. Last,
-    the aggregate over every comparison of every folder (:mod:`experiments.aggregate`)."""
-    cols = ("eval/team_return", "eval/team_return_individual_policy",
-            "eval/exp_individual_reward")
+    docs/RESULTS.md from its metrics.csv files (:func:`_comparison_table`), or for a
+    sensitivity folder its table (:func:`experiments.sensitivity.table`); then one
+    aggregate per budget that two or more scenarios share (:func:`aggregate.table`)."""
     for folder in folders:
         if not folder.is_dir():
             print(f"error: --tables {folder}: not a folder", file=sys.stderr)
@@ -183,45 +179,12 @@ def tables(*folders: Path) -> int:
     for cmp_dir in _comparisons(folders):
         runs = _run_dirs(cmp_dir)
         name = cmp_dir.name if len(folders) == 1 else f"{cmp_dir.parent.name}/{cmp_dir.name}"
-        if not runs and any((cmp_dir / s).is_dir() for s in sensitivity.SETTINGS):
+        if runs:
+            print(_comparison_table(name, runs))
+        elif any((cmp_dir / s).is_dir() for s in sensitivity.SETTINGS):
             print(f"## {name}: the sensitivity table\n\n{sensitivity.table(cmp_dir)}\n")
-            n += 1
+        else:
             continue
-        if not runs:
-            continue
-        lines, budgets = [], set()
-        for run_dir in runs:
-            x, ev = runfolder.read_curves(run_dir, cols)
-            budgets.add(int(x[-1]))
-            last = stats.last_tenth(x)
-            team, team_i, ind = (ev[c] for c in cols)
-            digits = 1 if np.abs(team).max() >= 20 else 2
-            lines.append(f"| {run_dir.name} | {_pm(team[:, last].mean(1), digits)} | "
-                         f"{_pm(team[:, 1:].mean(1), digits)} | "
-                         f"{_pm(team_i[:, last].mean(1), digits)} | "
-                         f"{_pm(ind[:, last].mean(1), 3)} | {_pm(team[:, -1], digits)} |")
-        steps = " or ".join(f"{b:,}" for b in sorted(budgets))
-        mixed = " (runs of different lengths!)" if len(budgets) > 1 else ""
-        unfinished = [r.name for r in runs if (r / "config.json").exists()
-                      and not runfolder.is_complete(r)]
-        mixed += f" (unfinished: {', '.join(unfinished)})" if unfinished else ""
-        named = {runfolder.configuration(r) for r in runs}
-        config = (named.pop() if len(named) == 1 else
-                  "; ".join(f"{r.name}: {runfolder.configuration(r)}" for r in runs))
-        print(f"## {name}: {team.shape[0]} seeds, {steps} env steps{mixed}, "
-              f"last tenth = {int(last.sum())} evaluations; configuration: {config}\n\n"
-              f"{TABLE_HEAD}")
-        print("\n".join(lines) + "\n")
-        if all(_logged(r, FIGURE4) for r in runs):
-            print(f"### {name}: figure 4, counts per game (pi_T)\n\n"
-                  f"{_figure4_table(runs)}\n")
-        counted = [r for r in runs if _logged(r, WINS)]
-        if counted:  # runs made before the env counted battles have no win rate
-            missing = [r.name for r in runs if r not in counted]
-            note = (f"\n\nNot counted (runs made before the battle count existed): "
-                    f"{', '.join(missing)}." if missing else "")
-            print(f"### {name}: figure 6, SMAC's win rate (pi_T)\n\n"
-                  f"{_figure6_table(counted)}{note}\n")
         n += 1
     if not n:
         print(f"error: no result folders under {', '.join(map(str, folders))}",
@@ -231,6 +194,49 @@ def tables(*folders: Path) -> int:
     if summary:
         print(summary)
     return 0
+
+
+def _comparison_table(name: str, runs: list[Path]) -> str:
+    """One comparison's tables. Per seed: the mean team return over the evaluations that
+    close the last tenth of the run (pi_T; and pi_I, which differs only for IRAT and its
+    ablations), the same over the whole run, the exp individual reward over the last tenth,
+    and the final evaluation; then mean ± 95% t-interval over the seeds. The heading gives
+    the seeds, budget and configuration (:func:`runfolder.configuration`) and names runs
+    still unfinished; football and SMAX runs add figure 4's and figure 6's tables."""
+    cols = ("eval/team_return", "eval/team_return_individual_policy",
+            "eval/exp_individual_reward")
+    lines, budgets = [], set()
+    for run_dir in runs:
+        x, ev = runfolder.read_curves(run_dir, cols)
+        budgets.add(int(x[-1]))
+        last = stats.last_tenth(x)
+        team, team_i, ind = (ev[c] for c in cols)
+        digits = 1 if np.abs(team).max() >= 20 else 2
+        lines.append(f"| {run_dir.name} | {_pm(team[:, last].mean(1), digits)} | "
+                     f"{_pm(team[:, 1:].mean(1), digits)} | "
+                     f"{_pm(team_i[:, last].mean(1), digits)} | "
+                     f"{_pm(ind[:, last].mean(1), 3)} | {_pm(team[:, -1], digits)} |")
+    steps = " or ".join(f"{b:,}" for b in sorted(budgets))
+    notes = " (runs of different lengths!)" if len(budgets) > 1 else ""
+    unfinished = [r.name for r in runs if (r / "config.json").exists()
+                  and not runfolder.is_complete(r)]
+    notes += f" (unfinished: {', '.join(unfinished)})" if unfinished else ""
+    named = {runfolder.configuration(r) for r in runs}
+    config = (named.pop() if len(named) == 1 else
+              "; ".join(f"{r.name}: {runfolder.configuration(r)}" for r in runs))
+    out = [f"## {name}: {team.shape[0]} seeds, {steps} env steps{notes}, last tenth = "
+           f"{int(last.sum())} evaluations; configuration: {config}\n\n{TABLE_HEAD}",
+           "\n".join(lines) + "\n"]
+    if all(_logged(r, FIGURE4) for r in runs):
+        out.append(f"### {name}: figure 4, counts per game (pi_T)\n\n{_figure4_table(runs)}\n")
+    counted = [r for r in runs if _logged(r, WINS)]
+    if counted:  # runs made before the env counted battles have no win rate
+        missing = [r.name for r in runs if r not in counted]
+        note = (f"\n\nNot counted (runs made before the battle count existed): "
+                f"{', '.join(missing)}." if missing else "")
+        out.append(f"### {name}: figure 6, SMAC's win rate (pi_T)\n\n"
+                   f"{_figure6_table(counted)}{note}\n")
+    return "\n".join(out)
 
 
 def main(argv=None) -> int:
