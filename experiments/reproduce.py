@@ -246,6 +246,9 @@ def main(argv=None) -> int:
                     help="env steps per run: paper = the paper's own (2M MPE, 6M Multiwalker), "
                          "cpu 500k, smoke 20k (default: %(default)s)")
     ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--seed", type=int, default=0,
+                    help="base seed: --seed 4 --seeds 4 trains seeds 4-7, to be pooled with "
+                         "seeds 0-3 by experiments.merge_seeds (default: %(default)s)")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--actions", default="continuous", help="continuous,discrete")
     ap.add_argument("--no-ablations", action="store_true")
@@ -265,7 +268,7 @@ def main(argv=None) -> int:
                          "one aggregate over all of them (in the first DIR's aggregate.png)")
     ap.add_argument("--tables", default=None, nargs="+", metavar="DIR",
                     help="only print the result tables of the result folders in each DIR, "
-                         "then one aggregate over all of them")
+                         "then one aggregate per budget that two or more scenarios share")
     ap.add_argument("--smooth", type=int, default=1, metavar="K",
                     help="with --figures: draw each seed's curve as a trailing mean over K "
                          "evaluations (default: %(default)s, the raw evaluations)")
@@ -293,7 +296,8 @@ def main(argv=None) -> int:
         if args.budget == "paper":  # the paper's own budget: 2M for MPE, 6M for Multiwalker
             steps = preset(scenario, action).total_steps
         argv_c = ["--scenario", scenario, "--action", action, "--methods", methods,
-                  "--seeds", str(args.seeds), "--steps", str(steps), "--out", str(out / name),
+                  "--seeds", str(args.seeds), "--seed", str(args.seed), "--steps", str(steps),
+                  "--out", str(out / name),
                   "--variant", args.variant, "--quiet"]
         if args.budget != "paper":
             argv_c += ["--set", "scale_schedules=true"]

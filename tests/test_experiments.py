@@ -592,3 +592,16 @@ def test_tables_name_the_configuration_and_print_sensitivity_tables(tmp_path, ca
     assert "(unfinished: ir)" in heads[1] and heads[1].endswith(
         "configuration: --variant reference")
     assert heads[2] == "## sens/spread-continuous: the sensitivity table"
+
+
+def test_reproduce_passes_the_base_seed_to_every_comparison(tmp_path, monkeypatch):
+    """``reproduce --seed 4 --seeds 4`` asks every comparison for seeds 4-7, each with the
+    paper's budget and the reference variant unless told otherwise."""
+    calls = []
+    monkeypatch.setattr(compare, "main", lambda argv: calls.append(argv) or 0)
+    assert reproduce.main(["--budget", "paper", "--scenarios", "spread", "--no-ablations",
+                           "--seed", "4", "--out", str(tmp_path)]) == 0
+    (argv,) = calls
+    value = lambda flag: argv[argv.index(flag) + 1]
+    assert [value(f) for f in ("--seed", "--seeds", "--steps", "--variant")] == [
+        "4", "4", "2000000", "reference"]
