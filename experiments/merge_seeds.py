@@ -11,8 +11,9 @@ case every method that all of them hold is merged. The runs must be complete, wi
 ``config`` records and no seed in common. Seed ``s`` is trained from ``jax.random.key(s)``
 in any program, so seeds 4-7 trained on their own are the seeds 4-7 of an 8-seed run:
 bitwise on a CPU, where each device loops over its seeds (tested), and up to float rounding
-where seeds are vmapped (a GPU). The
-merged folder holds ``config.json`` (the first run's, with every seed and, under
+where seeds are vmapped (a GPU).
+
+The merged folder holds ``config.json`` (the first run's, with every seed and, under
 ``merged_from``, each source's folder, seeds and commit), ``metrics.csv`` (every source's
 rows, in seed order) and ``summary.json`` (recomputed over all seeds). It has no
 checkpoint: to train on, extend each source and merge again.
@@ -80,7 +81,7 @@ def merge(run_dirs: list[Path], out: Path) -> None:
     runfolder.write_summary(out, summary)
 
 
-def pairs(folders: list[Path]) -> dict[str, list[Path]]:
+def run_groups(folders: list[Path]) -> dict[str, list[Path]]:
     """``{name: [run folders]}``: the folders themselves if they are run folders, else the
     methods that every one of the comparison folders holds."""
     if all((f / "metrics.csv").exists() for f in folders):
@@ -107,7 +108,7 @@ def main(argv=None) -> int:
         for f in args.folders:
             if not f.is_dir():
                 raise UsageError(f"{f}: not a folder")
-        jobs = pairs(args.folders)
+        jobs = run_groups(args.folders)
         for run_dirs in jobs.values():  # every merge is checked before anything is written
             check(run_dirs)
         runfolder.prepare_out(args.out, args.overwrite)
