@@ -21,7 +21,6 @@ rliable itself is not used: its ``arch`` dependency does not import with pandas 
 
 from __future__ import annotations
 
-import json
 import textwrap
 from pathlib import Path
 
@@ -106,7 +105,7 @@ def groups(folders, reference: str = "irat") -> dict[float, dict[Path, list[str]
 
     found = {}
     folders = [Path(folders)] if isinstance(folders, (str, Path)) else list(map(Path, folders))
-    for cmp_dir in (p for f in folders for p in sorted(q for q in f.iterdir() if q.is_dir())):
+    for cmp_dir in runfolder.comparisons(folders):
         runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and runfolder.is_complete(p)]
         if reference not in {p.name for p in runs}:
             continue
@@ -144,7 +143,7 @@ def budget(run_dir: Path) -> float:
     (the preset's ``total_steps``), rounded to 3 digits: 1.0 is the paper's budget."""
     from irat_jax.config import preset
 
-    saved = json.loads((Path(run_dir) / "config.json").read_text())["config"]
+    saved = runfolder.read_record(run_dir)["config"]
     steps = runfolder.read_curves(run_dir, ())[0][-1]
     paper = preset(saved["scenario"], saved.get("action")).total_steps
     return round(float(steps) / paper, 3)

@@ -32,10 +32,6 @@ from experiments import runfolder
 from experiments.cli import UsageError
 
 
-def _record(run_dir: Path) -> dict:
-    return json.loads((run_dir / "config.json").read_text())
-
-
 def check(run_dirs: list[Path]) -> None:
     """Raise a one-line ``UsageError`` unless ``run_dirs`` can be pooled."""
     for d in run_dirs:
@@ -44,10 +40,10 @@ def check(run_dirs: list[Path]) -> None:
         if not runfolder.is_complete(d):
             raise UsageError(f"{d}: not complete (summary.json does not say so); only "
                              f"finished runs are merged")
-    first = _record(run_dirs[0])
+    first = runfolder.read_record(run_dirs[0])
     seen: dict[int, Path] = {}
     for d in run_dirs:
-        rec = _record(d)
+        rec = runfolder.read_record(d)
         if rec["config"] != first["config"]:
             diff = sorted(k for k in rec["config"] if rec["config"][k] != first["config"].get(k))
             raise UsageError(f"{d}: its config differs from {run_dirs[0]}'s in "
@@ -61,7 +57,7 @@ def check(run_dirs: list[Path]) -> None:
 def merge(run_dirs: list[Path], out: Path) -> None:
     """Write the pooled run folder ``out`` (see the module docstring); checks first."""
     check(run_dirs)
-    records = [_record(d) for d in run_dirs]
+    records = [runfolder.read_record(d) for d in run_dirs]
     rows = [r for d in run_dirs for r in runfolder.read_rows(d)]
     rows.sort(key=lambda r: (int(r["seed"]), int(r["eval"])))
     seeds = sorted(s for rec in records for s in rec["seeds"])

@@ -68,7 +68,7 @@ def redraw(*folders: Path, smooth: int = 1) -> int:
     n = 0
     if aggregate.figure(folders, folders[0] / "aggregate.png"):
         n += 1
-    for cmp_dir in _comparisons(folders):
+    for cmp_dir in runfolder.comparisons(folders):
         curves = {}
         for run_dir in _run_dirs(cmp_dir):
             x, ev = runfolder.read_curves(run_dir)
@@ -88,11 +88,6 @@ def redraw(*folders: Path, smooth: int = 1) -> int:
                     n += 1
     print(f"re-drew {n} figure(s) under {', '.join(map(str, folders))}")
     return 0
-
-
-def _comparisons(folders) -> list[Path]:
-    """The comparison folders (one per scenario) of each result folder, in order."""
-    return [p for folder in folders for p in sorted(q for q in folder.iterdir() if q.is_dir())]
 
 
 # Figure 4 (football): the evaluation's counts per game of 3,000 steps, pi_T's.
@@ -176,7 +171,7 @@ def tables(*folders: Path) -> int:
             print(f"error: --tables {folder}: not a folder", file=sys.stderr)
             return 2
     n = 0
-    for cmp_dir in _comparisons(folders):
+    for cmp_dir in runfolder.comparisons(folders):
         runs = _run_dirs(cmp_dir)
         name = cmp_dir.name if len(folders) == 1 else f"{cmp_dir.parent.name}/{cmp_dir.name}"
         if runs:

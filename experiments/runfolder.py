@@ -59,10 +59,21 @@ def write_config(out: Path, config: TrainConfig, seeds: list[int], label: str, d
         indent=2, default=str))
 
 
+def read_record(run_dir: Path) -> dict:
+    """A run folder's ``config.json`` as written: the config, seeds and provenance."""
+    return json.loads((Path(run_dir) / "config.json").read_text())
+
+
 def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:
     """The config and seeds a run folder's ``config.json`` recorded."""
-    saved = json.loads((Path(out) / "config.json").read_text())
+    saved = read_record(out)
     return TrainConfig.from_dict(saved["config"]), list(saved["seeds"])
+
+
+def comparisons(folders) -> list[Path]:
+    """The comparison folders (one per scenario) of each result folder, in order."""
+    return [p for folder in folders for p in sorted(q for q in Path(folder).iterdir()
+                                                    if q.is_dir())]
 
 
 def configuration(run_dir: Path) -> str:
@@ -74,10 +85,9 @@ def configuration(run_dir: Path) -> str:
 
     from irat_jax.config import VARIANTS, preset
 
-    path = Path(run_dir) / "config.json"
-    if not path.exists():
+    if not (Path(run_dir) / "config.json").exists():
         return "not recorded (no config.json)"
-    record = json.loads(path.read_text())
+    record = read_record(run_dir)
     saved = {"action": preset(record["config"]["scenario"]).action, **record["config"]}
     config = TrainConfig.from_dict(saved)
     recorded = [f.name for f in dataclasses.fields(config)  # the fields the folder records
