@@ -1,10 +1,12 @@
 """Recurrent actor and critic networks (paper Table B.1 and the authors' rMAPPO networks).
 
 Both share one trunk: ``LayerNorm(x) -> Dense(64) -> act -> LayerNorm -> Dense(64) -> act ->
-LayerNorm -> GRU(64) -> LayerNorm``. Weights use orthogonal initialisation (gain 5/3 for Tanh,
-sqrt(2) for ReLU; 1 for the GRU), biases zero. The actor head has gain 0.01; the critic head
-gain 1. The GRU state is reset where a ``start`` flag is set: to zero (an episode starts) or,
-in training, to a given state (``h_reset``: the state the rollout had at that step).
+LayerNorm -> GRU(64) -> LayerNorm``, applied to ``[T * B, F]`` rows (:func:`rows`); the heads'
+outputs are reshaped to ``[T, B, ...]`` at the end. Weights use orthogonal initialisation
+(gain 5/3 for Tanh, sqrt(2) for ReLU; 1 for the GRU), biases zero. The actor head has gain
+0.01; the critic head gain 1. The GRU state is reset where a ``start`` flag is set: to zero
+(an episode starts) or, in training, to a given state (``h_reset``: the state the rollout had
+at that step).
 
 Distributions are distrax: ``Categorical`` over 5 actions, or an independent Normal per action
 dimension whose log-std is ``tanh(Dense(h))`` (state-dependent, as the reference) or a learned
@@ -38,29 +40,38 @@ def _split3(a):
     return a[..., :H], a[..., H : 2 * H], a[..., 2 * H :]
 
 
-def _time_loop(step, carry, xs, reverse=False):
-    """``lax.scan(step, carry, xs, reverse=reverse)`` written as a ``fori_loop`` that indexes
-    the inputs and fills the outputs in place. Under ``vmap`` (the stacked networks) the
-    mapped axis then stays in front, where ``scan`` would move it behind the time axis and
-    back, one transpose per input and output."""
-    length = jax.tree.leaves(xs)[0].shape[0]
-    at = lambda t: jax.tree.map(lambda a: jax.lax.dynamic_index_in_dim(a, t, 0, False), xs)
+def _time_loop(step, carry, xs, length, reverse=False):
+    """``lax.scan(step, carry, xs, reverse=reverse)`` over ``length`` steps of row blocks,
+    written as a ``fori_loop`` that slices its inputs and fills its outputs in place. Every
+    input and output is flat, ``[length * rows, ...]``, time-major: step ``t`` reads and
+    writes rows ``t * rows ... (t + 1) * rows`` (each leaf its own ``rows``). Under ``vmap``
+    (the stacked networks) the mapped axis then stays in front, where ``scan`` would move it
+    behind the time axis and back, one transpose per input and output. And the arrays that
+    leave the loop are ``[T * B, H]``, so the sums over their rows that the gradients need
+    are reductions over one axis, which XLA:CPU runs about 2.5x faster than the same sums
+    over two axes ``(T, B)`` (README, Speed)."""
+    rows = lambda a: a.shape[0] // length
+    at = lambda t: jax.tree.map(
+        lambda a: jax.lax.dynamic_slice_in_dim(a, t * rows(a), rows(a), 0), xs)
     _, y_shape = jax.eval_shape(step, carry, at(0))
-    ys = jax.tree.map(lambda s: jnp.zeros((length,) + s.shape, s.dtype), y_shape)
+    ys = jax.tree.map(lambda s: jnp.zeros((length * s.shape[0],) + s.shape[1:], s.dtype),
+                      y_shape)
 
     def body(i, state):
         c, ys = state
         t = length - 1 - i if reverse else i
         c, y = step(c, at(t))
-        ys = jax.tree.map(lambda buf, v: jax.lax.dynamic_update_index_in_dim(buf, v, t, 0), ys, y)
+        ys = jax.tree.map(
+            lambda buf, v: jax.lax.dynamic_update_slice_in_dim(buf, v, t * v.shape[0], 0), ys, y)
         return c, ys
 
     return jax.lax.fori_loop(0, length, body, (carry, ys))
 
 
 def _gru_forward(w_h, b_h, xs, start, h_reset, h0):
-    """The GRU time loop. ``xs`` = the input projections ``(x_r, x_z, x_n)``, each ``[T, B, H]``;
-    where ``start [T, B]`` is set, the state is replaced by ``h_reset [T, B, H]`` first.
+    """The GRU time loop. ``xs`` = the input projections ``(x_r, x_z, x_n)``, each
+    ``[T * B, H]`` (time-major rows); where ``start [T * B]`` is set, the state is replaced by
+    ``h_reset [T * B, H]`` first.
 
     Every gate has its own arrays and its own ``[H, H]`` recurrent matmul: XLA's CPU loop
     fusions run several times slower when they read column slices of one ``[B, 3H]`` array,
@@ -77,13 +88,19 @@ def _gru_forward(w_h, b_h, xs, start, h_reset, h0):
         h = (1.0 - z) * n + z * h
         return h, h
 
-    return _time_loop(step, h0, (*xs, start, h_reset))
+    return _time_loop(step, h0, (*xs, start, h_reset), _steps(start, h0))
+
+
+def _steps(start, h0):
+    """The number of time steps ``T`` of flat ``[T * B]`` rows, ``B`` from ``h0 [B, H]``."""
+    return start.shape[0] // h0.shape[0]
 
 
 def gru_scan(w_h, b_h, xs, start, h0, h_reset=None):
-    """``h_T, y [T, B, H]`` of the GRU recurrence (see :class:`GRU`) over the input projections
-    ``xs = (x_r, x_z, x_n)``. Where ``start [T, B]`` is set the state is first reset, to zero
-    by default, or to ``h_reset [T, B, H]`` (data: no gradient flows into it or across it).
+    """``h_T, y [T * B, H]`` of the GRU recurrence (see :class:`GRU`) over the input projections
+    ``xs = (x_r, x_z, x_n)``, each ``[T * B, H]``: the rows of ``B`` sequences, time-major.
+    Where ``start [T, B]`` is set the state is first reset, to zero by default, or to
+    ``h_reset [T, B, H]`` (data: no gradient flows into it or across it).
 
     Its gradient (:func:`_gru_bwd`) is hand-written: the gates of every step are recomputed
     from the outputs outside any loop (a few matmuls over all ``T * B`` rows), which leaves a
@@ -91,7 +108,7 @@ def gru_scan(w_h, b_h, xs, start, h0, h_reset=None):
     products, three ``[H, H]`` matmuls. The weight gradients are again matmuls over all steps."""
     if h_reset is None:
         h_reset = jnp.zeros(start.shape + h0.shape[-1:], h0.dtype)
-    return _gru(w_h, b_h, xs, start, h_reset, h0)
+    return _gru(w_h, b_h, xs, start.reshape(-1), h_reset.reshape(-1, h0.shape[-1]), h0)
 
 
 @jax.custom_vjp
@@ -114,7 +131,7 @@ def _gru_fwd(w_h, b_h, xs, start, h_reset, h0):
         c_n = (1.0 - z) * (1.0 - n * n)
         return h, (h, hp, c_n * hn * (r * (1.0 - r)), (hp - n) * (z * (1.0 - z)), c_n, c_n * r, z)
 
-    h, (ys, *res) = _time_loop(step, h0, (*xs, start, h_reset))
+    h, (ys, *res) = _time_loop(step, h0, (*xs, start, h_reset), _steps(start, h0))
     return (h, ys), (w_h, start, res)
 
 
@@ -130,10 +147,11 @@ def _gru_bwd(saved, cotangents):
         dh_prev = g * zt + (g * cr) @ wr_t + (g * cz) @ wz_t + (g * chn) @ wn_t
         return jnp.where(st[:, None], 0.0, dh_prev), g
 
-    dh0, g = _time_loop(step, g_h, (g_ys, c_r, c_z, c_hn, z, start), reverse=True)
+    dh0, g = _time_loop(step, g_h, (g_ys, c_r, c_z, c_hn, z, start), _steps(start, g_h),
+                        reverse=True)
     da_r, da_z, da_n, d_hn = g * c_r, g * c_z, g * c_n, g * c_hn
-    dw = lambda d: jnp.einsum("tbh,tbg->hg", hp, d)
-    db = lambda d: jnp.sum(d, axis=(0, 1))
+    dw = lambda d: jnp.einsum("nh,ng->hg", hp, d)
+    db = lambda d: jnp.sum(d, axis=0)
     dw_h = jnp.concatenate([dw(da_r), dw(da_z), dw(d_hn)], axis=1)
     db_h = jnp.concatenate([db(da_r), db(da_z), db(d_hn)])
     return dw_h, db_h, (da_r, da_z, da_n), None, None, dh0
@@ -184,8 +202,9 @@ def _head_dot_general(x, w, dimension_numbers, precision=None, preferred_element
 class GRU(nn.Module):
     """One GRU layer (PyTorch's gate equations) stepped over time with episode-start resets.
 
-    Inputs ``x [T, B, F]``, ``start [T, B]``, ``h0 [B, H]`` and optionally ``h_reset [T, B, H]``,
-    the state to restart from where ``start`` is set (zero by default). The input projections
+    Inputs ``x [T * B, F]`` (the rows of ``B`` sequences, time-major), ``start [T, B]``,
+    ``h0 [B, H]`` and optionally ``h_reset [T, B, H]``, the state to restart from where
+    ``start`` is set (zero by default); output ``y [T * B, H]``. The input projections
     of all steps are one matmul outside the time loop; inside it only the recurrent matmuls
     remain (the loop is what bounds speed on a CPU):
 
@@ -202,19 +221,28 @@ class GRU(nn.Module):
         w_h = self.param("w_h", ortho(1.0), (H, 3 * H))
         b_i = self.param("b_i", nn.initializers.zeros, (3 * H,))
         b_h = self.param("b_h", nn.initializers.zeros, (3 * H,))
-        # One matmul per gate: three separate [T, B, H] arrays for the time loop.
+        # One matmul per gate: three separate [T * B, H] arrays for the time loop.
         xs = tuple(x @ w + b for w, b in zip(_split3(w_i), _split3(b_i), strict=True))
         return gru_scan(w_h, b_h, xs, start, h0, h_reset)
 
 
+def rows(x):
+    """``[T, B, F]`` -> ``[T * B, F]``, time-major. The trunks and heads run on such rows, so
+    the sums over rows in their gradients (biases, LayerNorm) are reductions over one axis,
+    which XLA:CPU runs about 2.5x faster than over two (README, Speed)."""
+    return x.reshape(-1, x.shape[-1])
+
+
 class Trunk(nn.Module):
+    """``x [T, B, F]`` -> the final GRU state and the features ``[T * B, H]`` (rows)."""
+
     hidden: int
     activation: str
 
     @nn.compact
     def __call__(self, h0, x, start, h_reset=None):
         act, gain = ACT[self.activation]
-        x = nn.LayerNorm()(x)
+        x = nn.LayerNorm()(rows(x))
         for _ in range(2):
             x = nn.Dense(self.hidden, kernel_init=ortho(gain), bias_init=nn.initializers.zeros)(x)
             x = nn.LayerNorm()(act(x))
@@ -227,7 +255,8 @@ GROUP_UNITS = (16, 16, 16, 16, 16, 32, 32, 32, 32, 32, 16, 32, 64, 32)
 
 
 class GroupedTrunk(nn.Module):
-    """Table B.5's feed-forward network: one private FC layer per observation group
+    """Table B.5's feed-forward network, on rows (``x [T, B, F]`` -> ``[T * B, units]``): one
+    private FC layer per observation group
     (``groups`` = the env's ``((name, start, stop), ...)``, ``units`` each), concatenated,
     then FC 128 and FC 96, all ReLU by default. ``x``'s last axis may hold several agents'
     observations side by side (a centralised critic's input): each is encoded by the same
@@ -248,6 +277,7 @@ class GroupedTrunk(nn.Module):
         dense = lambda n, name=None: nn.Dense(n, kernel_init=ortho(gain),
                                               bias_init=nn.initializers.zeros, name=name)
         obs_dim = self.groups[-1][2]
+        x = rows(x)
         xs = x.reshape(x.shape[:-1] + (x.shape[-1] // obs_dim, obs_dim))
         codes = [dense(n, f"group_{name}")(xs[..., a:b])
                  for (name, a, b), n in zip(self.groups, self.units, strict=True)]
@@ -282,14 +312,17 @@ class Actor(nn.Module):
             dot_general=_head_dot_general,
         )
         if self.discrete:
-            return h, DistParams(head("logits")(y), jnp.zeros(y.shape[:-1] + (0,)))
-        mean = head("mean")(y)
-        if self.log_std == "state":
-            log_std = jnp.tanh(head("log_std")(y))
+            p = DistParams(head("logits")(y), jnp.zeros(y.shape[:-1] + (0,)))
         else:
-            log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
-            log_std = jnp.broadcast_to(log_std, mean.shape)
-        return h, DistParams(mean, log_std)
+            mean = head("mean")(y)
+            if self.log_std == "state":
+                log_std = jnp.tanh(head("log_std")(y))
+            else:
+                log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
+                log_std = jnp.broadcast_to(log_std, mean.shape)
+            p = DistParams(mean, log_std)
+        # rows back to [T, B, A]
+        return h, jax.tree.map(lambda a: a.reshape(x.shape[:-1] + a.shape[-1:]), p)
 
 
 class Critic(nn.Module):
@@ -303,7 +336,7 @@ class Critic(nn.Module):
     def __call__(self, h0, x, start, h_reset=None):
         h, y = trunk(self.hidden, self.activation, self.groups)(h0, x, start, h_reset)
         value = nn.Dense(1, kernel_init=ortho(1.0), bias_init=nn.initializers.zeros, name="head")(y)
-        return h, value[..., 0]
+        return h, value.reshape(x.shape[:-1])
 
 
 @struct.dataclass

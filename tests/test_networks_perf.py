@@ -56,7 +56,10 @@ def _loss(gru, d):
 
 
 def _custom(w_h, b_h, xi, start, h0, h_reset=None):
-    return nets.gru_scan(w_h, b_h, nets._split3(xi), start, h0, h_reset)
+    """``nets.gru_scan`` on ``[T, B, ...]`` arrays: it takes and returns time-major rows."""
+    rows = xi.reshape(-1, xi.shape[-1])
+    h, y = nets.gru_scan(w_h, b_h, nets._split3(rows), start, h0, h_reset)
+    return h, y.reshape(xi.shape[:-1] + y.shape[-1:])
 
 
 @pytest.mark.parametrize("seed,reset_rate", [(0, 0.0), (1, 0.3), (2, 1.0)])
@@ -103,7 +106,7 @@ def test_gru_module_matches_reference():
     gru = nets.GRU(H)
     d = _inputs(6)
     x = jax.random.normal(jax.random.key(7), (T, B, 6))
-    params = gru.init(jax.random.key(8), d["h0"], x, d["start"])
+    params = gru.init(jax.random.key(8), d["h0"], x.reshape(T * B, -1), d["start"])
     # non-zero biases so that every gradient path is exercised
     params = jax.tree.map(lambda p: p + 0.1, params)
 
@@ -113,7 +116,8 @@ def test_gru_module_matches_reference():
         return jnp.sum(y * d["w_y"]) + jnp.sum(h**2)
 
     def new(p):
-        h, y = gru.apply(p, d["h0"], x, d["start"])
+        h, y = gru.apply(p, d["h0"], x.reshape(T * B, -1), d["start"])
+        y = y.reshape(T, B, H)
         return jnp.sum(y * d["w_y"]) + jnp.sum(h**2)
 
     np.testing.assert_allclose(new(params), ref(params), rtol=1e-5)
@@ -191,8 +195,9 @@ def test_gru_restarts_from_given_states():
 
 @pytest.mark.parametrize("reverse", [False, True])
 def test_time_loop_equals_scan(reverse):
-    """The GRU's time loop (``fori_loop``, outputs filled in place) against ``lax.scan`` on a
-    pytree carry and pytree outputs, alone and under ``vmap``: bitwise equal."""
+    """The GRU's time loop (``fori_loop`` over blocks of time-major rows, outputs filled in
+    place) against ``lax.scan`` over ``[T, B, ...]`` on a pytree carry and pytree outputs,
+    alone and under ``vmap``: bitwise equal."""
     ks = jax.random.split(jax.random.key(11), 3)
     xs = (jax.random.normal(ks[0], (2, T, B, H)), jax.random.bernoulli(ks[1], 0.3, (2, T, B)))
     carry = {"h": jax.random.normal(ks[2], (2, B, H)), "n": jnp.zeros((2,), jnp.int32)}
@@ -202,9 +207,13 @@ def test_time_loop_equals_scan(reverse):
         h = jnp.where(flag[:, None], 0.0, jnp.tanh(c["h"] * 1.5 + v))
         return {"h": h, "n": c["n"] + jnp.sum(flag)}, (h, jnp.sum(h, axis=-1))
 
+    def flat(tree):
+        return jax.tree.map(lambda a: a.reshape((T * B,) + a.shape[2:]), tree)
+
     for vmapped in (False, True):
-        loop = lambda c, x: nets._time_loop(step, c, x, reverse=reverse)
-        scan = lambda c, x: jax.lax.scan(step, c, x, reverse=reverse)
+        loop = lambda c, x: nets._time_loop(step, c, flat(x), T, reverse=reverse)
+        scan = lambda c, x: (lambda c, y: (c, flat(y)))(*jax.lax.scan(step, c, x,
+                                                                     reverse=reverse))
         if vmapped:
             loop, scan = jax.vmap(loop), jax.vmap(scan)
             args = (carry, xs)
