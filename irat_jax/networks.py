@@ -50,9 +50,9 @@ def _time_loop(step, carry, xs, length, reverse=False):
     leave the loop are ``[T * B, H]``, so the sums over their rows that the gradients need
     are reductions over one axis, which XLA:CPU runs about 2.5x faster than the same sums
     over two axes ``(T, B)`` (README, Speed)."""
-    rows = lambda a: a.shape[0] // length
+    block = lambda a: a.shape[0] // length  # rows per step
     at = lambda t: jax.tree.map(
-        lambda a: jax.lax.dynamic_slice_in_dim(a, t * rows(a), rows(a), 0), xs)
+        lambda a: jax.lax.dynamic_slice_in_dim(a, t * block(a), block(a), 0), xs)
     _, y_shape = jax.eval_shape(step, carry, at(0))
     ys = jax.tree.map(lambda s: jnp.zeros((length * s.shape[0],) + s.shape[1:], s.dtype),
                       y_shape)
