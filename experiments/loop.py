@@ -108,7 +108,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
          f"{len(devices)} {jax.default_backend()} device(s)")
     evals = {k: np.asarray(v)[:, None] for k, v in eval0.items()}
     train = None
-    start_block = 0
+    start_block, wall_at_ckpt = 0, None
 
     if resume:
         out = outs[labels[0]]
@@ -121,7 +121,8 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         evals_t = {k: np.zeros((n_seeds, n_done + 1), np.float32) for k in evals}
         train_t = {k: np.zeros((n_seeds, n_done * first.eval_every), np.float32)
                    for k in t_shape}
-        state, evals, train, start_block = load_checkpoint(ckpt, state, evals_t, train_t)
+        state, evals, train, start_block, wall_at_ckpt = load_checkpoint(ckpt, state, evals_t,
+                                                                         train_t)
         state = jax.device_put(state, sharding)
         evals = {k: np.asarray(v) for k, v in evals.items()}
         train = {k: np.asarray(v) for k, v in train.items()}
@@ -130,7 +131,10 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         for name in labels:
             write_config(outs[name], configs[name], seeds, name, devices, provenance)
 
-    wall_before = {name: earlier_wall_time(outs[name]) if resume else 0.0 for name in labels}
+    # the wall time of the earlier parts up to the checkpoint resumed from (older checkpoints
+    # lack it: then the earlier summary's, which a part killed by a stop never wrote)
+    wall_before = {name: 0.0 if not resume else wall_at_ckpt if wall_at_ckpt is not None
+                   else earlier_wall_time(outs[name]) for name in labels}
     part = lambda tree, name: jax.tree.map(lambda x: x[rows_of[name]], tree)
     progress = Progress(first.n_updates, first.steps_per_update, n_runs, quiet)
     t0 = time.perf_counter()
@@ -163,7 +167,8 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
                     configs[name], seeds, part(evals, name), part(train, name)))
                 if save:
                     save_checkpoint(outs[name], part(state, name), part(evals, name),
-                                    part(train, name), b + 1)
+                                    part(train, name), b + 1,
+                                    wall_before[name] + time.perf_counter() - t0)
             progress.update((b + 1) * first.eval_every,
                             float(np.mean(em["eval/team_return"][:, -1])),
                             start_block * first.eval_every)

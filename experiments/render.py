@@ -72,7 +72,7 @@ def main(argv=None) -> int:
     evals_t.update({k: jnp.zeros((n_seeds, n_done + 1)) for k in (
         "eval/individual_reward", "eval/individual_reward_individual_policy")})
     train_t = {k: jnp.zeros((n_seeds, n_done * config.eval_every)) for k in t_shape}
-    state, _, _, _ = checkpoints.load_checkpoint(ckpt, template, evals_t, train_t)
+    state, *_ = checkpoints.load_checkpoint(ckpt, template, evals_t, train_t)
     actors = jax.tree.map(lambda x: x[args.seed_index, trainer.team_actor], state.params.actors)
     steps = args.steps or max(config.eval_steps, 25)
     states, over = jax.jit(episode_states, static_argnums=(0, 3))(

@@ -79,15 +79,18 @@ def test_resume_equals_uninterrupted(finished, tmp_path):
     assert summary["status"] == "interrupted"
     assert len(read_csv(out / "metrics.csv")) == 2 * 2
     first_wall = summary["wall_time_s"]
+    # a part killed by a stop writes no summary: the checkpoint carries the wall time
+    (out / "summary.json").unlink()
     assert run_cli.main(["--resume", str(out), "--quiet"]) == 0
     assert read_csv(out / "metrics.csv") == read_csv(finished / "metrics.csv")
     # the speed is the resumed part's: 200 of the 300 steps per seed, over its own wall time;
-    # the wall time adds the parts
+    # the wall time adds the parts (the first up to its checkpoint, a moment before its end)
     resumed = json.loads((out / "summary.json").read_text())
     part = resumed["this_part"]
     assert part["env_steps_per_seed"] == 200 and resumed["env_steps_per_seed"] == 300
     np.testing.assert_allclose(resumed["env_steps_per_s"], 200 * 2 / part["wall_time_s"])
-    np.testing.assert_allclose(resumed["wall_time_s"], first_wall + part["wall_time_s"])
+    before = resumed["wall_time_s"] - part["wall_time_s"]
+    assert 0 < before <= first_wall * (1 + 1e-6), (before, first_wall)
 
 
 def test_extend_equals_a_run_trained_that_long_at_once(finished, tmp_path):
