@@ -100,10 +100,12 @@ def groups(folders, reference: str = "irat") -> dict[float, dict[Path, list[str]
     (one result folder, or several) that hold ``reference`` and another baseline finished
     at one budget, grouped by that budget. A budget is a fraction of the scenario's own
     budget in the paper (:func:`budget`), so that 2M steps of an MPE scenario and 6M of
-    Multiwalker both count as the paper's. Ablation folders are left out."""
+    Multiwalker both count as the paper's. Ablation folders are left out. A scenario (and
+    action) counts once per budget: where several folders hold it (seeds 0-3, seeds 4-7 and
+    the 8 pooled), the one whose ``reference`` run has the most seeds, the first of those."""
     from irat_jax.config import BASELINES
 
-    found = {}
+    found, best = {}, {}
     folders = [Path(folders)] if isinstance(folders, (str, Path)) else list(map(Path, folders))
     for cmp_dir in runfolder.comparisons(folders):
         runs = [p for p in cmp_dir.iterdir() if p.name in BASELINES and runfolder.is_complete(p)]
@@ -111,8 +113,17 @@ def groups(folders, reference: str = "irat") -> dict[float, dict[Path, list[str]
             continue
         b = budget(cmp_dir / reference)
         same = [p.name for p in runs if budget(p) == b]
-        if len(same) > 1:
-            found.setdefault(b, {})[cmp_dir] = same
+        if len(same) < 2:
+            continue
+        record = runfolder.read_record(cmp_dir / reference)
+        task = (b, record["config"]["scenario"], record["config"].get("action"))
+        n_seeds = len(record.get("seeds", ()))
+        if task in best and best[task][1] >= n_seeds:
+            continue
+        if task in best:
+            del found[b][best[task][0]]
+        best[task] = (cmp_dir, n_seeds)
+        found.setdefault(b, {})[cmp_dir] = same
     return found
 
 
@@ -154,13 +165,24 @@ def describe(b: float) -> str:
     return "the paper's budget" if b == 1.0 else f"{b:.3g} of the paper's budget"
 
 
+def shown_budgets(folders, reference: str = "irat") -> list:
+    """The budget groups an aggregate is given for: each with two or more scenarios, or
+    the largest, where none has two (none where no folder has IRAT and a baseline)."""
+    found = groups(folders, reference)
+    several = [b for b in sorted(found) if len(found[b]) > 1]
+    return several or ([max(found, key=lambda k: len(found[k]))] if found else [])
+
+
+def figure_name(b: float) -> str:
+    """The aggregate figure's file name at budget ``b`` (the paper's: ``aggregate.png``)."""
+    return "aggregate.png" if b == 1.0 else f"aggregate-{b:g}.png"
+
+
 def table(folders, reference: str = "irat") -> str | None:
     """The aggregate of every budget group with two or more scenarios (or of the largest
     group, where none has two), as markdown; None if ``folders`` hold no comparison with
     IRAT and another baseline."""
-    found = groups(folders, reference)
-    several = [b for b in sorted(found) if len(found[b]) > 1]
-    tables = [_table(folders, reference, b) for b in several or [None]]
+    tables = [_table(folders, reference, b) for b in shown_budgets(folders, reference)]
     tables = [t for t in tables if t]
     return "\n".join(tables) if tables else None
 
@@ -186,9 +208,10 @@ def _table(folders, reference: str, at: float | None) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-def figure(folders, path: Path, reference: str = "irat") -> bool:
-    """IQM per method and P(reference > baseline), with their intervals, as one figure."""
-    scenarios, by_method, budget_ = collect(folders, reference)
+def figure(folders, path: Path, reference: str = "irat", at: float | None = None) -> bool:
+    """IQM per method and P(reference > baseline), with their intervals, as one figure, for
+    the budget group ``at`` (default: the one with the most scenarios)."""
+    scenarios, by_method, budget_ = collect(folders, reference, at)
     if len(by_method) < 2:
         return False
     import matplotlib

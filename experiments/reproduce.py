@@ -59,15 +59,17 @@ def _run_dirs(cmp_dir: Path) -> list[Path]:
 def redraw(*folders: Path, smooth: int = 1) -> int:
     """Re-draw every comparison figure under each of ``folders`` from its committed
     metrics.csv files, the methods in the order of the paper's legends, each seed's curve a
-    trailing mean over ``smooth`` evaluations; and the aggregate over all of them, in the
-    first folder's ``aggregate.png``."""
+    trailing mean over ``smooth`` evaluations; and the aggregate over all of them, one per
+    budget that two or more scenarios share, in the first folder (``aggregate.png`` at the
+    paper's budget, ``aggregate-0.25.png`` at a quarter of it)."""
     for folder in folders:
         if not folder.is_dir():
             print(f"error: --figures {folder}: not a folder", file=sys.stderr)
             return 2
     n = 0
-    if aggregate.figure(folders, folders[0] / "aggregate.png"):
-        n += 1
+    for b in aggregate.shown_budgets(folders):
+        if aggregate.figure(folders, folders[0] / aggregate.figure_name(b), at=b):
+            n += 1
     for cmp_dir in runfolder.comparisons(folders):
         curves = {}
         for run_dir in _run_dirs(cmp_dir):
@@ -171,12 +173,12 @@ def tables(*folders: Path) -> int:
             print(f"error: --tables {folder}: not a folder", file=sys.stderr)
             return 2
     n = 0
-    for cmp_dir in runfolder.comparisons(folders):
+    for cmp_dir in runfolder.comparisons(folders, group=sensitivity.is_table):
         runs = _run_dirs(cmp_dir)
-        name = cmp_dir.name if len(folders) == 1 else f"{cmp_dir.parent.name}/{cmp_dir.name}"
+        name = runfolder.display_name(cmp_dir, folders)
         if runs:
             print(_comparison_table(name, runs))
-        elif any((cmp_dir / s).is_dir() for s in sensitivity.SETTINGS):
+        elif sensitivity.is_table(cmp_dir):
             print(f"## {name}: the sensitivity table\n\n{sensitivity.table(cmp_dir)}\n")
         else:
             continue
@@ -260,9 +262,10 @@ def main(argv=None) -> int:
                          "(default: %(default)s)")
     ap.add_argument("--figures", default=None, nargs="+", metavar="DIR",
                     help="only re-draw the figures of the result folders in each DIR, and "
-                         "one aggregate over all of them (in the first DIR's aggregate.png)")
+                         "the aggregate over all of them, one per budget, in the first DIR")
     ap.add_argument("--tables", default=None, nargs="+", metavar="DIR",
-                    help="only print the result tables of the result folders in each DIR, "
+                    help="only print the result tables of the result folders in each DIR "
+                         "(at any depth: --tables docs/results prints the whole page's), "
                          "then one aggregate per budget that two or more scenarios share")
     ap.add_argument("--smooth", type=int, default=1, metavar="K",
                     help="with --figures: draw each seed's curve as a trailing mean over K "

@@ -70,10 +70,40 @@ def load_run_config(out: Path) -> tuple[TrainConfig, list[int]]:
     return TrainConfig.from_dict(saved["config"]), list(saved["seeds"])
 
 
-def comparisons(folders) -> list[Path]:
-    """The comparison folders (one per scenario) of each result folder, in order."""
-    return [p for folder in folders for p in sorted(q for q in Path(folder).iterdir()
-                                                    if q.is_dir())]
+def is_run(folder: Path) -> bool:
+    """A run folder: one method's config.json or metrics.csv."""
+    return (folder / "config.json").exists() or (folder / "metrics.csv").exists()
+
+
+def comparisons(folders, group=None) -> list[Path]:
+    """The comparison folders (one per scenario: a folder holding run folders) under each
+    of ``folders``, at any depth and in order, so that one folder of result folders
+    (``docs/results``) lists them all; a folder that is one comparison lists itself.
+    ``group(folder)`` marks other folders to list whole rather than search (a sensitivity
+    table's scenario folder, whose settings hold the run folders)."""
+    def holds_runs(d: Path) -> bool:
+        return any(is_run(q) for q in d.iterdir() if q.is_dir())
+
+    def walk(d: Path):
+        if holds_runs(d) or (group is not None and group(d)):
+            yield d
+            return
+        for q in sorted(q for q in d.iterdir() if q.is_dir()):
+            if not is_run(q):
+                yield from walk(q)
+
+    return [p for folder in folders for p in walk(Path(folder))]
+
+
+def display_name(cmp_dir: Path, folders) -> str:
+    """A comparison's name in tables: its path below the result folder it was found in,
+    led by that folder's name where several were given."""
+    for folder in map(Path, folders):
+        if cmp_dir == folder or folder in cmp_dir.parents:
+            rel = cmp_dir.relative_to(folder).as_posix()
+            rel = cmp_dir.name if rel == "." else rel
+            return rel if len(folders) == 1 else f"{folder.name}/{rel}"
+    return cmp_dir.name
 
 
 def configuration(run_dir: Path) -> str:

@@ -41,6 +41,12 @@ SETTINGS: dict[str, tuple[str, ...]] = {
 }
 
 
+def is_table(folder: Path) -> bool:
+    """A sensitivity table's scenario folder: one folder per setting, each with run folders."""
+    return any(runfolder.is_run(run) for s in SETTINGS if (folder / s).is_dir()
+               for run in (folder / s).iterdir() if run.is_dir())
+
+
 def setting_steps(setting: str, steps: int) -> int:
     return steps // 4 if setting == "short_scaled" else steps
 

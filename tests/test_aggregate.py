@@ -53,7 +53,8 @@ def _complete_run(run_dir, scenario, steps, finals):
 
     run_dir.mkdir(parents=True)
     (run_dir / "config.json").write_text(json.dumps(
-        {"config": {"scenario": scenario, "action": "continuous"}}))
+        {"config": {"scenario": scenario, "action": "continuous"},
+         "seeds": list(range(len(finals)))}))
     (run_dir / "summary.json").write_text(json.dumps({"status": "complete"}))
     rows = [{"seed": s, "eval": e, "env_steps": steps * e // 10, "eval/team_return": v,
              "eval/team_return_individual_policy": v, "eval/exp_individual_reward": 1.0}
@@ -118,3 +119,55 @@ def test_each_budget_with_two_scenarios_gets_its_own_aggregate(tmp_path):
             "multiwalker-continuous, predator_prey-continuous") in text
     assert ("over 2 scenario(s) at the paper's budget each: attack-continuous, "
             "spread-continuous") in text
+
+
+def test_one_folder_of_result_folders_prints_the_whole_page(tmp_path, capsys):
+    """``reproduce --tables docs/results``: the result folders below it at any depth, the
+    sensitivity table whole, and each scenario once per budget in the aggregate (the folder
+    with the most seeds: the 8 pooled, not seeds 0-3 again)."""
+    from experiments import reproduce, runfolder
+
+    root = tmp_path / "results"
+    for scenario, steps in (("spread", 2_000_000), ("multiwalker", 6_000_000)):
+        _complete_run(root / "paper" / f"{scenario}-continuous" / "irat", scenario, steps,
+                      [3.0, 5.0])
+        _complete_run(root / "paper" / f"{scenario}-continuous" / "ir", scenario, steps,
+                      [4.0, 6.0])
+    # the same Spread with 4 seeds, where IRAT is ahead: the aggregate takes this one
+    _complete_run(root / "paper-8seeds" / "spread-continuous" / "irat", "spread", 2_000_000,
+                  [3.0, 5.0, 7.0, 9.0])
+    _complete_run(root / "paper-8seeds" / "spread-continuous" / "ir", "spread", 2_000_000,
+                  [1.0, 1.0, 1.0, 1.0])
+    for scenario in ("attack", "predator_prey"):
+        for method, finals in (("irat", [3.0, 5.0]), ("ir", [1.0, 2.0])):
+            _complete_run(root / "cpu-500k" / f"{scenario}-continuous" / method, scenario,
+                          500_000, finals)
+    _complete_run(root / "sensitivity" / "spread-continuous" / "paper" / "irat", "spread",
+                  2_000_000, [3.0, 5.0])
+    _complete_run(root / "sensitivity" / "spread-continuous" / "kl_mean" / "irat", "spread",
+                  2_000_000, [2.0, 5.0])
+    # checkpoints inside a run folder are not searched
+    (root / "paper" / "spread-continuous" / "irat" / "checkpoints" / "block_000001").mkdir(
+        parents=True)
+    assert [p.relative_to(root).as_posix() for p in runfolder.comparisons([root])] == [
+        "cpu-500k/attack-continuous", "cpu-500k/predator_prey-continuous",
+        "paper/multiwalker-continuous", "paper/spread-continuous",
+        "paper-8seeds/spread-continuous", "sensitivity/spread-continuous/kl_mean",
+        "sensitivity/spread-continuous/paper"]
+    assert reproduce.main(["--tables", str(root)]) == 0
+    out = capsys.readouterr().out
+    for name in ("cpu-500k/attack-continuous: 2 seeds", "paper/spread-continuous: 2 seeds",
+                 "paper-8seeds/spread-continuous: 4 seeds",
+                 "sensitivity/spread-continuous: the sensitivity table"):
+        assert f"## {name}" in out, name
+    assert "| kl_mean | irat | 2,000,000 | 2 | 3.50 ± " in out  # (2 + 5) / 2
+    assert out.count("## Aggregate") == 2
+    assert ("Aggregate over 2 scenario(s) at the paper's budget each: multiwalker-continuous, "
+            "spread-continuous") in out
+    scenarios, by_method, b = aggregate.collect(root, at=1.0)
+    # Spread from paper-8seeds: min-max over 1..9, IRAT's 4 seeds
+    np.testing.assert_allclose(by_method["irat"][scenarios.index("spread-continuous")],
+                               [0.25, 0.5, 0.75, 1.0])
+    assert reproduce.main(["--figures", str(root)]) == 0
+    assert (root / "aggregate.png").stat().st_size > 0
+    assert (root / "aggregate-0.25.png").stat().st_size > 0
