@@ -3,8 +3,8 @@ on seeds 0-3 in one sitting and on seeds 4-7 in another reads as one 8-seed run:
 
     python -m experiments.reproduce --budget paper --scenarios spread --no-ablations \\
         --seed 4 --seeds 4 --out runs/seeds4-7
-    python -m experiments.merge_seeds docs/results-2m/spread-continuous \\
-        runs/seeds4-7/spread-continuous --out docs/results-2m-8seeds/spread-continuous
+    python -m experiments.merge_seeds docs/results/paper/spread-continuous \\
+        runs/seeds4-7/spread-continuous --out docs/results/paper-8seeds/spread-continuous
 
 Each argument is a run folder, or a comparison folder (one run folder per method), in which
 case every method that all of them hold is merged. The runs must be complete, with equal

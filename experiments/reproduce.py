@@ -1,9 +1,9 @@
 """The paper's MPE comparisons in one command, and the figures re-drawn from result folders.
 
-    python -m experiments.reproduce --budget cpu  --out docs/results     # what fits a 2-core CPU
-    python -m experiments.reproduce --budget paper --out runs/paper      # the paper's budgets
-    python -m experiments.reproduce --figures docs/results               # re-draw, no training
-    python -m experiments.reproduce --tables docs/results                # the result tables
+    python -m experiments.reproduce --budget paper   # the paper's budgets: docs/results/paper
+    python -m experiments.reproduce --budget cpu     # what fits a 2-core CPU: .../cpu-500k
+    python -m experiments.reproduce --figures docs/results   # re-draw, no training
+    python -m experiments.reproduce --tables docs/results    # every result table of the page
 
 ``--figures`` also draws the two panels of figure 3 (``curves-clip-terms.png``,
 ``curves-kl-terms.png``) wherever a folder holds all the ablations.
@@ -33,6 +33,9 @@ from irat_jax.config import VARIANTS, check_problem, preset
 
 # env steps per run; "paper": each preset's own budget (2M for MPE, 6M for Multiwalker)
 BUDGETS = {"paper": None, "cpu": 500_000, "smoke": 20_000}
+# where each budget's sweep writes unless --out says otherwise (docs/results: the page's)
+DEFAULT_OUT = {"paper": "docs/results/paper", "cpu": "docs/results/cpu-500k",
+               "smoke": "runs/reproduce-smoke"}
 SCENARIOS = ("predator_prey", "spread", "attack")
 # The two panels of the paper's figure 3: the clip terms, and the KL terms.
 ABLATION_PANELS = {"clip-terms": ("kl", "klicp", "kltcp", "irat"),
@@ -249,7 +252,9 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--actions", default="continuous", help="continuous,discrete")
     ap.add_argument("--no-ablations", action="store_true")
-    ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--out", default=None,
+                    help="result folder (default: " + ", ".join(
+                        f"{b}: {o}" for b, o in DEFAULT_OUT.items()) + ")")
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--variant", default="reference", choices=VARIANTS,
                     help="reference: what produced the paper's figures (the authors' KL mean, "
@@ -288,7 +293,7 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    out = Path(args.out)
+    out = Path(args.out or DEFAULT_OUT[args.budget])
     out.mkdir(parents=True, exist_ok=True)
     for name, scenario, action, methods in jobs(scenarios, actions, not args.no_ablations):
         if args.budget == "paper":  # the paper's own budget: 2M for MPE, 6M for Multiwalker

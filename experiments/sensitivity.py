@@ -2,8 +2,8 @@
 equations, and the short-run budget, switched alone against the paper configuration, on the
 same seeds and budget.
 
-    python -m experiments.sensitivity --scenario spread --seeds 4 --out docs/results-sensitivity
-    python -m experiments.sensitivity --table docs/results-sensitivity/spread-continuous
+    python -m experiments.sensitivity --scenario spread --seeds 4 --out docs/results/sensitivity
+    python -m experiments.sensitivity --table docs/results/sensitivity/spread-continuous
 
 Settings (one folder each under ``OUT/<scenario>-<action>/``, one run folder per method):
 
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
                     help=f"which settings (default: all of {', '.join(SETTINGS)})")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="extra config changes for every setting (e.g. a smaller test)")
-    ap.add_argument("--out", default="docs/results-sensitivity")
+    ap.add_argument("--out", default="docs/results/sensitivity")
     ap.add_argument("--table", default=None, metavar="DIR",
                     help="print the table of DIR (a scenario folder) and exit")
     args = ap.parse_args(argv)
