@@ -131,10 +131,12 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         for name in labels:
             write_config(outs[name], configs[name], seeds, name, devices, provenance)
 
-    # the wall time of the earlier parts up to the checkpoint resumed from (older checkpoints
+    # a resumed run's earlier parts, up to the checkpoint resumed from (older checkpoints
     # lack it: then the earlier summary's, which a part killed by a stop never wrote)
-    wall_before = {name: 0.0 if not resume else wall_at_ckpt if wall_at_ckpt is not None
-                   else earlier_wall_time(outs[name]) for name in labels}
+    wall_before = dict.fromkeys(labels, 0.0)
+    if resume:
+        wall_before[labels[0]] = (wall_at_ckpt if wall_at_ckpt is not None
+                                  else earlier_wall_time(outs[labels[0]]))
     part = lambda tree, name: jax.tree.map(lambda x: x[rows_of[name]], tree)
     progress = Progress(first.n_updates, first.steps_per_update, n_runs, quiet)
     t0 = time.perf_counter()

@@ -99,9 +99,10 @@ def display_name(cmp_dir: Path, folders) -> str:
     """A comparison's name in tables: its path below the result folder it was found in,
     led by that folder's name where several were given."""
     for folder in map(Path, folders):
-        if cmp_dir == folder or folder in cmp_dir.parents:
+        if cmp_dir == folder:  # a comparison given itself: named with its parent, if several
+            return cmp_dir.name if len(folders) == 1 else f"{folder.parent.name}/{folder.name}"
+        if folder in cmp_dir.parents:
             rel = cmp_dir.relative_to(folder).as_posix()
-            rel = cmp_dir.name if rel == "." else rel
             return rel if len(folders) == 1 else f"{folder.name}/{rel}"
     return cmp_dir.name
 
