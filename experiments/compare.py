@@ -34,7 +34,8 @@ def main(argv=None) -> int:
                          "complete are kept (or, when --steps asks for more, trained on from "
                          "their last checkpoint, see run --extend-to), methods with a "
                          "checkpoint resume from it, the rest start (a sweep that was stopped "
-                         "picks up where it was)")
+                         "picks up where it was); with --fuse, the methods that start are "
+                         "fused and the others train one at a time")
     ap.add_argument("--fuse", action="store_true",
                     help="train the methods that share a program (irat and its ablations; "
                          "ir, tr, rs, transfer) side by side in one vmapped program: faster "
@@ -53,8 +54,6 @@ def main(argv=None) -> int:
         args.action = next(iter(configs.values())).action
         out = Path(args.out) if args.out else Path("runs") / (
             f"compare-{args.scenario}-{args.action}-{time.strftime('%Y%m%d-%H%M%S')}")
-        if args.cont and args.fuse:
-            raise cli.UsageError("--continue resumes one method at a time; drop --fuse")
         extend = {}  # complete methods that --steps extends: their longer configs
         for m, config in configs.items():
             if args.cont and runfolder.is_complete(out / m):
@@ -70,13 +69,22 @@ def main(argv=None) -> int:
     echo = (lambda *a: None) if args.quiet else print
     curves, lines = {}, ["| method | final team return (95% CI) | final exp individual reward |",
                          "|---|---|---|"]
-    groups = {}  # program key -> methods; one method per program unless --fuse
+    def starts_anew(m):  # nothing of m to keep, extend or resume
+        return not (m in extend or runfolder.is_complete(out / m)
+                    or checkpoints.latest_checkpoint(out / m) is not None)
+
+    groups = {}  # --fuse: the methods that start, by program; every other method alone
     for m, config in configs.items():
-        groups.setdefault(config.program_key() if args.fuse else m, []).append(m)
+        fused = args.fuse and (not args.cont or starts_anew(m))
+        groups.setdefault(("fused", config.program_key()) if fused else ("alone", m),
+                          []).append(m)
     summaries = {}
     for group in groups.values():
         resume = False
-        if args.cont:  # one method per group
+        if args.cont and len(group) > 1:  # fused: each started without a checkpoint
+            for m in group:
+                shutil.rmtree(out / m, ignore_errors=True)
+        elif args.cont:
             m = group[0]
             if m in extend:
                 runfolder.record_extension(out / m, extend[m])

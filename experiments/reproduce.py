@@ -308,8 +308,9 @@ def main(argv=None) -> int:
             argv_c.append("--overwrite")
         if fuse:
             argv_c.append("--fuse")
-        elif not args.overwrite:
+        if not args.overwrite:
             # a stopped sweep continues: finished methods are kept, checkpointed ones resume
+            # (alone), the rest start (fused where --fuse)
             argv_c.append("--continue")
         print(f"== {name}: {methods}, {args.seeds} seeds x {steps:,} steps", flush=True)
         code = compare.main(argv_c)

@@ -380,6 +380,27 @@ def test_compare_fuse_equals_separate_programs(tmp_path):
             np.testing.assert_allclose(y, x, rtol=1e-4, atol=1e-5, err_msg=f"{m} {col}")
         assert json.loads((fused / m / "summary.json").read_text())["runs_in_program"] == 2
 
+    # --fuse --continue (reproduce's sweep on a GPU): ir is complete and kept, tr has a
+    # checkpoint and resumes alone, rs and transfer (a folder with nothing to resume from)
+    # start, side by side in one program
+    cont = tmp_path / "cont"
+    shutil.copytree(out / "ir", cont / "ir")
+    kept = (cont / "ir" / "metrics.csv").stat().st_mtime_ns
+    sets = {"n_envs": 2, "epochs": 1, "eval_envs": 2}
+    (cont / "tr").mkdir()
+    loop.run_group({"tr": cli.build_config("attack", "tr", "continuous", 200, 2, sets=sets)},
+                   2, 0, {"tr": cont / "tr"}, quiet=True, max_blocks=1, echo=lambda *a: None)
+    (cont / "transfer").mkdir()
+    (cont / "transfer" / "metrics.csv").write_text("seed,eval\n")
+    four = [{"ir,tr": "ir,tr,rs,transfer"}.get(a, a) for a in args]
+    assert compare.main(four + [str(cont), "--fuse", "--continue"]) == 0
+    assert (cont / "ir" / "metrics.csv").stat().st_mtime_ns == kept
+    assert read_csv(cont / "tr" / "metrics.csv") == read_csv(out / "tr" / "metrics.csv")
+    runs = {m: json.loads((cont / m / "summary.json").read_text()).get("runs_in_program", 1)
+            for m in ("tr", "rs", "transfer")}
+    assert runs == {"tr": 1, "rs": 2, "transfer": 2}
+    assert len(read_csv(cont / "transfer" / "metrics.csv")) == 2 * 3
+
 
 def test_run_group_rejects_methods_of_different_programs(tmp_path):
     configs = {m: cli.build_config("attack", m, "continuous", 400, 2, "paper", {})

@@ -26,10 +26,9 @@
 # It sends back results.tgz (config.json, metrics.csv, summary.json and summary.md of every
 # file written in this call; no checkpoints, no figures: re-draw them here with
 # `experiments.reproduce --figures`) and log.txt. A run cut off by the deadline is lost with
-# the machine. On a GPU `reproduce` fuses the methods that share a program, and a fused
-# `compare` does not continue a folder: a comparison folder the CPU sweep has started ends
-# its `reproduce` step at once with "exists" (the next step then runs), so move such a folder
-# out of the checkout before the call if the GPU should train it. `unpack` lists the
+# the machine. On a GPU `reproduce` fuses the methods that share a program: in a folder the
+# CPU sweep has started, the finished methods are kept and the others (their checkpoints do
+# not travel) start again, fused (`compare --fuse --continue`). `unpack` lists the
 # complete run folders that came back; move the ones the CPU sweep has not finished into
 # docs/results by hand, then re-draw and merge as the CPU sweep does (`merge_seeds`).
 set -uo pipefail
