@@ -396,6 +396,7 @@ def test_compare_fuse_equals_separate_programs(tmp_path):
     assert compare.main(four + [str(cont), "--fuse", "--continue"]) == 0
     assert (cont / "ir" / "metrics.csv").stat().st_mtime_ns == kept
     assert read_csv(cont / "tr" / "metrics.csv") == read_csv(out / "tr" / "metrics.csv")
+    assert "this_part" in json.loads((cont / "tr" / "summary.json").read_text())  # resumed
     runs = {m: json.loads((cont / m / "summary.json").read_text()).get("runs_in_program", 1)
             for m in ("tr", "rs", "transfer")}
     assert runs == {"tr": 1, "rs": 2, "transfer": 2}

@@ -13,7 +13,7 @@
 #   git stash push .gitignore               # here: the checkpoints' negation lines would make
 #                                           # the tree that travels larger than 64 MiB
 #   device run, carry [".whl"], timeout_s 600, command:
-#       tools/device_sweep.sh run 500       # there: the steps below for at most 500 s
+#       tools/device_sweep.sh run 500       # there: the steps below, all done by 500 s
 #   git stash pop
 #   tools/device_sweep.sh unpack FILES_AT   # here: what came back, into /tmp/device-results
 #
@@ -63,14 +63,15 @@ run)
   python3 -c "import jax, flax, distrax; print('jax', jax.__version__, 'flax', flax.__version__,
 jax.devices()); import os; assert jax.default_backend() == 'gpu' or os.environ.get(
 'DEVICE_SWEEP_CPU') == '1', 'no GPU'" 2>&1 | tee "$log" || exit 1
-  stamp=$(mktemp); end=$((SECONDS + budget))
+  stamp=$(mktemp); end=$budget  # SECONDS counts from the script's start: setup included
   for step in "${STEPS[@]}"; do
     left=$((end - SECONDS))
     if [ "$left" -lt 60 ]; then echo "== deadline: not started: $step" | tee -a "$log"; continue; fi
     echo "== $(date -u +%T) ($left s left) python3 -m experiments.$step" | tee -a "$log"
     # shellcheck disable=SC2086  # each step is a list of arguments
-    timeout "$left" python3 -m experiments.$step 2>&1 | tee -a "$log"
-    echo "== exit ${PIPESTATUS[0]} after $((SECONDS)) s" | tee -a "$log"
+    t=$SECONDS
+    timeout -k 15 "$left" python3 -m experiments.$step 2>&1 | tee -a "$log"
+    echo "== exit ${PIPESTATUS[0]} after $((SECONDS - t)) s" | tee -a "$log"
   done
   find docs/results -newer "$stamp" -type f \( -name config.json -o -name metrics.csv \
     -o -name summary.json -o -name summary.md \) -not -path '*/checkpoints/*' -print0 \
