@@ -68,8 +68,8 @@ jax.devices()); import os; assert jax.default_backend() == 'gpu' or os.environ.g
     left=$((end - SECONDS))
     if [ "$left" -lt 60 ]; then echo "== deadline: not started: $step" | tee -a "$log"; continue; fi
     echo "== $(date -u +%T) ($left s left) python3 -m experiments.$step" | tee -a "$log"
-    # shellcheck disable=SC2086  # each step is a list of arguments
     t=$SECONDS
+    # shellcheck disable=SC2086  # each step is a list of arguments
     timeout -k 15 "$left" python3 -m experiments.$step 2>&1 | tee -a "$log"
     echo "== exit ${PIPESTATUS[0]} after $((SECONDS - t)) s" | tee -a "$log"
   done
