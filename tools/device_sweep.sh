@@ -37,10 +37,10 @@ STEPS=(
   "sensitivity --scenario multiwalker --seeds 4 --out docs/results/sensitivity"
   "reproduce --budget paper --scenarios attack,predator_prey --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios spread,attack --actions discrete --no-ablations --seeds 4 --out docs/results/paper"
-  "reproduce --budget paper --scenarios spread,attack,predator_prey --no-ablations --seed 4 --seeds 4 --out docs/results/paper-seeds4-7"
-  "compare --scenario multiwalker --methods irat,ir,tr --seed 4 --seeds 4 --variant reference --steps 6000000 --continue --quiet --out docs/results/paper-seeds4-7/multiwalker-continuous"
   "reproduce --budget paper --scenarios predator_prey_positive --no-ablations --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios predator_prey --actions discrete --no-ablations --seeds 4 --out docs/results/paper"
+  "reproduce --budget paper --scenarios spread,attack,predator_prey --no-ablations --seed 4 --seeds 4 --out docs/results/paper-seeds4-7"
+  "compare --scenario multiwalker --methods irat,ir,tr --seed 4 --seeds 4 --variant reference --steps 6000000 --continue --quiet --out docs/results/paper-seeds4-7/multiwalker-continuous"
 )
 WHEELS=(distrax==0.1.9 tfp-nightly==0.26.0.dev20261128 dm-tree==0.1.10 gast==0.7.0 decorator==5.3.2)
 
