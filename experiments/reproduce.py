@@ -64,7 +64,8 @@ def redraw(*folders: Path, smooth: int = 1) -> int:
     metrics.csv files, the methods in the order of the paper's legends, each seed's curve a
     trailing mean over ``smooth`` evaluations; and the aggregate over all of them, one per
     budget that two or more scenarios share, in the first folder (``aggregate.png`` at the
-    paper's budget, ``aggregate-0.25.png`` at a quarter of it)."""
+    paper's budget, ``aggregate-0.25.png`` at a quarter of it); and each sensitivity
+    table's settings on one figure (:func:`experiments.sensitivity.figure`)."""
     for folder in folders:
         if not folder.is_dir():
             print(f"error: --figures {folder}: not a folder", file=sys.stderr)
@@ -91,6 +92,9 @@ def redraw(*folders: Path, smooth: int = 1) -> int:
                                        {m: curves[m] for m in methods}, f"{title}: {panel}",
                                        smooth)
                     n += 1
+    for table_dir in runfolder.comparisons(folders, group=sensitivity.is_table):
+        if sensitivity.is_table(table_dir) and not _run_dirs(table_dir):
+            n += sensitivity.figure(table_dir, smooth)
     print(f"re-drew {n} figure(s) under {', '.join(map(str, folders))}")
     return 0
 

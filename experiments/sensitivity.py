@@ -25,6 +25,7 @@ from ``paper``.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -96,6 +97,28 @@ def table(folder: Path) -> str:
         lines.append(f"| {setting} | {method} | {steps} | {len(v)} | {m:.2f} ± {ci:.2f} | "
                      f"{change} |")
     return "\n".join(lines) + "\n"
+
+
+def figure(folder: Path, smooth: int = 1) -> bool:
+    """``curves.png`` in a scenario's table folder: every setting's runs on one figure (a
+    curve per setting, or per setting and method where several methods ran), so the table's
+    changes can be seen as they built up over the run. False where no setting has a run."""
+    from experiments import plots
+
+    runs = [run for setting in SETTINGS for run in sorted((folder / setting).glob("*"))
+            if (run / "metrics.csv").exists() and (run / "config.json").exists()]
+    if not runs:
+        return False
+    one_method = len({run.name for run in runs}) == 1
+    curves = {}
+    for run in runs:
+        x, ev = runfolder.read_curves(run)
+        label = run.parent.name if one_method else f"{run.parent.name}: {run.name}"
+        curves[label] = (x, ev["eval/team_return"], ev["eval/exp_individual_reward"])
+    c = json.loads((runs[0] / "config.json").read_text())["config"]
+    plots.plot_curves(folder / "curves.png", curves,
+                      f"{c['scenario']} ({c['action']}): the sensitivity settings", smooth)
+    return True
 
 
 def main(argv=None) -> int:

@@ -426,6 +426,38 @@ def test_figures_redraw_both_ablation_panels(tmp_path):
         assert (cmp_dir / name).stat().st_size > 0, name
 
 
+def test_figures_draw_each_sensitivity_table_on_one_figure(tmp_path, monkeypatch):
+    """A sensitivity table's scenario folder gets one figure with a curve per setting, in
+    the table's order, each the setting's own evaluations (short_scaled's shorter run too);
+    a setting folder whose run has no metrics yet is left out."""
+    drawn = {}
+    real = reproduce.plots.plot_curves
+    monkeypatch.setattr(reproduce.plots, "plot_curves",
+                        lambda path, curves, title, smooth=1: (
+                            drawn.__setitem__(path, (curves, title)),
+                            real(path, curves, title, smooth)))
+    table = tmp_path / "sens" / "spread-continuous"
+    config = {"config": {"scenario": "spread", "action": "continuous"}}
+    for i, (setting, n_e) in enumerate((("paper", 5), ("kl_mean", 5), ("short_scaled", 2))):
+        run = table / setting / "irat"
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps(config))
+        rows = [{"seed": s, "eval": e, "env_steps": 100 * e, "eval/team_return": 10 * i + s + e,
+                 "eval/exp_individual_reward": 0.1 * e} for s in range(2) for e in range(n_e)]
+        runfolder.write_csv(run / "metrics.csv", rows)
+    (table / "popart_reference" / "irat").mkdir(parents=True)  # started: config only
+    (table / "popart_reference" / "irat" / "config.json").write_text(json.dumps(config))
+    assert reproduce.main(["--figures", str(tmp_path / "sens")]) == 0
+    curves, title = drawn[table / "curves.png"]
+    assert list(curves) == ["paper", "kl_mean", "short_scaled"]
+    assert title == "spread (continuous): the sensitivity settings"
+    x, team, ind = curves["short_scaled"]
+    np.testing.assert_array_equal(x, [0, 100])
+    np.testing.assert_array_equal(team, [[20, 21], [21, 22]])
+    np.testing.assert_array_equal(curves["kl_mean"][1][1], [11, 12, 13, 14, 15])
+    assert (table / "curves.png").stat().st_size > 0
+
+
 def test_tables_summarise_the_last_tenth_by_hand(tmp_path, capsys):
     """Two seeds, 21 evaluations 50 steps apart: the last tenth of the 1000-step run is closed
     by the evaluations at 950 and 1000 steps; the run mean leaves out the one before training."""
