@@ -430,12 +430,13 @@ def test_figures_draw_each_sensitivity_table_on_one_figure(tmp_path, monkeypatch
     """A sensitivity table's scenario folder gets one figure with a curve per setting, in
     the table's order, each the setting's own evaluations (short_scaled's shorter run too);
     a setting folder whose run has no metrics yet is left out."""
-    drawn = {}
-    real = reproduce.plots.plot_curves
-    monkeypatch.setattr(reproduce.plots, "plot_curves",
-                        lambda path, curves, title, smooth=1: (
-                            drawn.__setitem__(path, (curves, title)),
-                            real(path, curves, title, smooth)))
+    drawn, real = {}, reproduce.plots.plot_curves
+
+    def record(path, curves, title, smooth=1):
+        drawn[path] = (curves, title)
+        real(path, curves, title, smooth)
+
+    monkeypatch.setattr(reproduce.plots, "plot_curves", record)
     table = tmp_path / "sens" / "spread-continuous"
     config = {"config": {"scenario": "spread", "action": "continuous"}}
     for i, (setting, n_e) in enumerate((("paper", 5), ("kl_mean", 5), ("short_scaled", 2))):
