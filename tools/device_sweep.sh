@@ -40,10 +40,14 @@
 # docs/results by hand, then re-draw and merge as the CPU sweep does (`merge_seeds`).
 set -uo pipefail
 
+# Figure 5(c-d), never run before, comes ahead of figure 3's ablations at 2M (which have a
+# 500k section already). The ablations folder's irat is the same run as the baselines' irat
+# (same config, seeds and code): copy that finished folder in before the ablations step.
 STEPS=(
   "sensitivity --scenario multiwalker --seeds 4 --out docs/results/sensitivity"
-  "reproduce --budget paper --scenarios attack,predator_prey --seeds 4 --out docs/results/paper"
+  "reproduce --budget paper --scenarios attack,predator_prey --no-ablations --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios spread,attack --actions discrete --no-ablations --seeds 4 --out docs/results/paper"
+  "reproduce --budget paper --scenarios predator_prey --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios predator_prey_positive --no-ablations --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios predator_prey --actions discrete --no-ablations --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios spread,attack,predator_prey --no-ablations --seed 4 --seeds 4 --out docs/results/paper-seeds4-7"
