@@ -78,7 +78,7 @@ def main(argv=None) -> int:
         fused = args.fuse and (not args.cont or starts_anew(m))
         groups.setdefault(("fused", config.program_key()) if fused else ("alone", m),
                           []).append(m)
-    summaries = {}
+    summaries, trained = {}, False
     for group in groups.values():
         resume = False
         if args.cont and len(group) > 1:  # fused: each started without a checkpoint
@@ -98,6 +98,7 @@ def main(argv=None) -> int:
             if not resume and (out / m).exists():
                 shutil.rmtree(out / m)  # started, but nothing to resume from
         echo(f"== {', '.join(group)}")
+        trained = True
         for m in group:
             (out / m).mkdir(exist_ok=resume)
         try:
@@ -118,7 +119,8 @@ def main(argv=None) -> int:
         i = summary["metrics"]["eval/exp_individual_reward"]
         lines.append(f"| {m} | {t['final_mean']:.3f} +- {t['final_ci95']:.3f} | "
                      f"{i['final_mean']:.3f} +- {i['final_ci95']:.3f} |")
-    plots.plot_curves(out / "curves.png", curves, f"{args.scenario} ({args.action})")
+    if trained or not (out / "curves.png").exists():  # else keep a figure drawn with care
+        plots.plot_curves(out / "curves.png", curves, f"{args.scenario} ({args.action})")
     runfolder.atomic_write(out / "summary.md", "\n".join(
         [f"# {args.scenario} ({args.action}), {args.seeds} seeds, {args.steps} steps", ""]
         + lines) + "\n")

@@ -330,6 +330,11 @@ def test_compare_draws_methods_on_one_figure(tmp_path):
     assert compare.main(args[:-1] + [str(cont), "--continue"]) == 0
     assert (cont / "ir" / "metrics.csv").stat().st_mtime_ns == kept
     assert read_csv(cont / "tr" / "metrics.csv") == read_csv(out / "tr" / "metrics.csv")
+    # a --continue that trains nothing keeps the figure it finds (one drawn by
+    # reproduce --figures --smooth, say) rather than drawing it again
+    (cont / "curves.png").write_bytes(b"drawn elsewhere")
+    assert compare.main(args[:-1] + [str(cont), "--continue"]) == 0
+    assert (cont / "curves.png").read_bytes() == b"drawn elsewhere"
     (cont / "curves.png").unlink()
 
     # --continue with more --steps: a complete method is trained on from its last checkpoint
