@@ -8,6 +8,7 @@ import csv
 import io
 import json
 import os
+import platform
 import shutil
 import sys
 from pathlib import Path
@@ -193,7 +194,30 @@ def versions() -> dict:
     return {"jax": jax.__version__, "jaxlib": jax.lib.__version__ if hasattr(jax, "lib") else "",
             "flax": flax.__version__, "optax": optax.__version__, "irat_jax": project,
             "commit": source_commit(),
-            "python": sys.version.split()[0], "backend": jax.default_backend()}
+            "python": sys.version.split()[0], "backend": jax.default_backend(),
+            "cpu": host_cpu()}
+
+
+def host_cpu(cpuinfo: str | None = None) -> str:
+    """The host CPU's model and widest vector extension, e.g. ``"AMD EPYC (avx512f)"``.
+
+    XLA:CPU compiles for the host, so the same commit, config and seeds give numbers that
+    differ at float rounding on two CPU models (and training amplifies that); this names the
+    machine a run folder came from. ``cpuinfo`` is /proc/cpuinfo's text (read when None)."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:  # not Linux
+            return platform.processor() or platform.machine() or "unknown"
+    fields = {}
+    for line in cpuinfo.splitlines():
+        key, sep, value = line.partition(":")
+        if sep:
+            fields.setdefault(key.strip(), value.strip())
+    model = fields.get("model name") or platform.machine() or "unknown"
+    flags = set(fields.get("flags", "").split())
+    widest = next((f for f in ("avx512f", "avx2", "avx", "sse4_2") if f in flags), None)
+    return f"{model} ({widest})" if widest else model
 
 
 def source_commit() -> str:

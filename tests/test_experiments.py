@@ -59,6 +59,7 @@ def test_run_writes_every_file(finished):
                           capture_output=True, text=True)
     want = head.stdout.strip() if head.returncode == 0 else "unknown"
     assert saved["versions"]["commit"].split("+")[0] == want
+    assert saved["versions"]["cpu"] == runfolder.host_cpu()
     summary = json.loads((finished / "summary.json").read_text())
     team = summary["metrics"]["eval/team_return"]
     final = [float(r["eval/team_return"]) for r in rows if r["eval"] == "3"]
@@ -68,6 +69,15 @@ def test_run_writes_every_file(finished):
                                rtol=1e-6, atol=1e-12)
     assert summary["status"] == "complete"
     assert not list(finished.glob("*.tmp*"))
+
+
+def test_host_cpu_names_the_model_and_its_widest_vector_extension():
+    two_cores = ("processor\t: 0\nmodel name\t: AMD EPYC 9B14\nflags\t\t: fpu sse4_2 avx avx2 "
+                 "fma avx512f avx512bw\n\nprocessor\t: 1\nmodel name\t: AMD EPYC 9B14\n")
+    assert runfolder.host_cpu(two_cores) == "AMD EPYC 9B14 (avx512f)"
+    older = "model name\t: Intel(R) Xeon(R) CPU E5-2680 v4 @ 2.40GHz\nflags\t: sse4_2 avx avx2\n"
+    assert runfolder.host_cpu(older) == "Intel(R) Xeon(R) CPU E5-2680 v4 @ 2.40GHz (avx2)"
+    assert runfolder.host_cpu("model name\t: Graviton\nflags\t: neon\n") == "Graviton"
 
 
 def test_resume_equals_uninterrupted(finished, tmp_path):
