@@ -63,7 +63,8 @@ def merge(run_dirs: list[Path], out: Path) -> None:
     seeds = sorted(s for rec in records for s in rec["seeds"])
     out.mkdir(parents=True, exist_ok=True)
     merged = dict(records[0], seeds=seeds, merged_from=[
-        {"folder": str(d), "seeds": rec["seeds"], "commit": rec["versions"].get("commit")}
+        {"folder": str(d), "seeds": rec["seeds"], "commit": rec["versions"].get("commit"),
+         "cpu": rec["versions"].get("cpu")}  # sources made apart may differ at rounding
         for d, rec in zip(run_dirs, records, strict=True)])
     runfolder.atomic_write(out / "config.json", json.dumps(merged, indent=2))
     runfolder.write_csv(out / "metrics.csv", rows)
