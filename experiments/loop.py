@@ -101,7 +101,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
     hyper = jax.tree.map(lambda *x: np.asarray(x, np.float32),
                          *(configs[name].hyper() for name in labels for _ in seeds))
     t_compile = time.perf_counter()
-    devices, sharding, init, block_fn, block = _program(first, n_runs, env)
+    devices, sharding, init, block = _program(first, n_runs, env)
     hyper = jax.device_put(hyper, sharding)
     state, eval0 = init(jax.device_put(keys, sharding), hyper)
     echo(f"compiled in {time.perf_counter() - t_compile:.1f}s; {n_runs} run(s) on "
@@ -117,7 +117,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
             raise UsageError(f"--resume {str(out)!r}: no checkpoint found in {out}/checkpoints")
         # templates of the shapes saved at that block
         n_done = int(ckpt.name.split("_")[1])
-        t_shape = jax.eval_shape(block_fn, state, hyper)[1][0]
+        t_shape = block.out_info[1][0]
         evals_t = {k: np.zeros((n_seeds, n_done + 1), np.float32) for k in evals}
         train_t = {k: np.zeros((n_seeds, n_done * first.eval_every), np.float32)
                    for k in t_shape}
@@ -228,14 +228,15 @@ def _compile(config: TrainConfig, n_runs: int, env):
     # looped or vmapped inside each as irat_jax.parallel.resolve_layout picks
     devices = usable_devices(n_runs)
     init, sharding = over_runs(lambda k, h: trainer.initial_eval(trainer.init(k)), devices)
-    block_fn = jax.vmap(lambda s, h: trainer.run(s, h, 1))  # for shapes only
     block, _ = over_runs(lambda s, h: trainer.run(s, h, 1), devices)
     hyper = jax.tree.map(lambda x: jax.ShapeDtypeStruct((n_runs,), np.float32,
                                                         sharding=sharding), config.hyper())
     keys = jax.ShapeDtypeStruct((n_runs,), jax.random.key(0).dtype, sharding=sharding)
-    state = jax.eval_shape(init, keys, hyper)[0]
-    block = block.lower(state, hyper).compile()
-    return devices, sharding, init, block_fn, block
+    # each program traced once: its output shapes come from that trace (tracing the trainer
+    # costs seconds, a second trace for the shapes alone would add them again)
+    init = init.trace(keys, hyper)
+    state = init.out_info[0]
+    return devices, sharding, init.lower().compile(), block.lower(state, hyper).compile()
 
 
 def _first_non_finite(train_metrics: dict, state):
