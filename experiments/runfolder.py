@@ -220,12 +220,11 @@ def host_cpu(cpuinfo: str | None = None) -> str:
     return f"{model} ({widest})" if widest else model
 
 
-def source_commit() -> str:
-    """The git commit of the code that runs (``+dirty`` if its tracked files differ from it),
-    or ``"unknown"`` outside a git checkout."""
+def commit_of(root: Path) -> str:
+    """The git commit checked out at ``root`` (``+dirty`` if its tracked files differ from
+    it), or ``"unknown"`` outside a git checkout."""
     import subprocess
 
-    root = Path(__file__).resolve().parents[1]
     try:
         run = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True,
                                         timeout=10, check=True).stdout.strip()
@@ -234,6 +233,17 @@ def source_commit() -> str:
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return commit + ("+dirty" if dirty else "")
+
+
+# read once, when the code is imported: a long sweep whose checkout moves to another commit
+# while it runs still records the commit of the code it loaded
+_CODE_COMMIT = commit_of(Path(__file__).resolve().parents[1])
+
+
+def source_commit() -> str:
+    """The git commit of the code that runs: the checkout's commit when this module was
+    imported (see :func:`commit_of`)."""
+    return _CODE_COMMIT
 
 
 def metric_rows(config: TrainConfig, seeds: list[int], evals: dict, train: dict) -> list[dict]:

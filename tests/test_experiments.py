@@ -71,6 +71,31 @@ def test_run_writes_every_file(finished):
     assert not list(finished.glob("*.tmp*"))
 
 
+def test_commit_is_the_checkouts_and_is_read_when_the_code_is_imported(tmp_path, monkeypatch):
+    git = lambda *a: subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *a],
+                                    cwd=tmp_path, capture_output=True, text=True,
+                                    check=True).stdout.strip()
+    git("init", "-q")
+    (tmp_path / "f.txt").write_text("one\n")
+    git("add", "f.txt")
+    git("commit", "-q", "-m", "one")
+    first = git("rev-parse", "HEAD")
+    assert runfolder.commit_of(tmp_path) == first
+    (tmp_path / "f.txt").write_text("two\n")  # a tracked file edited: dirty
+    assert runfolder.commit_of(tmp_path) == first + "+dirty"
+    (tmp_path / "new.txt").write_text("untracked files do not count\n")
+    git("commit", "-q", "-am", "two")
+    assert runfolder.commit_of(tmp_path) not in (first, first + "+dirty")
+    assert runfolder.commit_of(tmp_path / "nowhere") == "unknown"
+    # the project's own commit is the one read at import, whatever the checkout does later
+    # (a sweep's worktree may move while its process runs)
+    root = Path(runfolder.__file__).resolve().parents[1]
+    loaded = runfolder.source_commit()
+    assert loaded.split("+")[0] == runfolder.commit_of(root).split("+")[0]
+    monkeypatch.setattr(runfolder, "commit_of", lambda root: "moved since")
+    assert runfolder.source_commit() == loaded
+
+
 def test_host_cpu_names_the_model_and_its_widest_vector_extension():
     two_cores = ("processor\t: 0\nmodel name\t: AMD EPYC 9B14\nflags\t\t: fpu sse4_2 avx avx2 "
                  "fma avx512f avx512bw\n\nprocessor\t: 1\nmodel name\t: AMD EPYC 9B14\n")
