@@ -91,6 +91,10 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
             raise UsageError(f"run {name!r} does not share a program with {labels[0]!r}; "
                              f"only methods of one family can run together: irat and its "
                              f"ablations, or ir, tr, rs and transfer")
+        if configs[name].total_steps != first.total_steps:
+            raise UsageError(f"run {name!r} has total_steps={configs[name].total_steps}, "
+                             f"{labels[0]!r} {first.total_steps}; runs trained side by side "
+                             f"share one budget")
     if resume and len(labels) > 1:
         raise UsageError("resuming is supported for one run at a time")
     outs = {name: Path(outs[name]) for name in labels}

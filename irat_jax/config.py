@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 # --------------------------------------------------------------------------------------
@@ -304,14 +305,28 @@ class TrainConfig:
                 values[name] = float(getattr(self, name))
         switches = {name: float(getattr(m, name)) for name in IRAT_PARTS}
         reward = m.reward if m.reward in fields_of(RewardChoice) else "individual"
-        return Hyper(**values, **switches, reward=RewardChoice.of(reward))
+        return Hyper(**values, **switches, reward=RewardChoice.of(reward),
+                     transfer_update=self.transfer_update)
+
+    @property
+    def transfer_update(self) -> float:
+        """The update from which Transfer learns r_hat: ``round(transfer_switch *
+        n_updates)``, rounded half to even in float32 as the program did when it computed it
+        itself. A program input, so that the program does not depend on ``total_steps``
+        (``transfer_switch`` is still in :class:`Hyper`, as every traced field is; the
+        program reads this instead)."""
+        return float(np.round(np.float32(self.transfer_switch) * np.float32(self.n_updates)))
 
     def program_key(self) -> tuple:
-        """Hashable; two configs compile to the same program exactly when their keys are
-        equal: every static field (schedules by their lengths) and the method's family."""
+        """Hashable; two configs compile to the same evaluation-block program exactly when
+        their keys are equal: every static field (schedules by their lengths) and the
+        method's family. The budget, ``total_steps``, is not in it: a block does not depend
+        on how many blocks follow (Transfer's switch is an input, ``transfer_update``), so a
+        run and its extension share one program. (``Trainer.train``, all blocks in one
+        program, also fixes their number.)"""
         family = next((f for f in FAMILIES if self.method in f), (self.method,))
         static = tuple((f.name, getattr(self, f.name)) for f in fields(self)
-                       if not is_traced(f) and f.name != "method")
+                       if not is_traced(f) and f.name not in ("method", "total_steps"))
         lengths = tuple((name, self.schedule(name).updates) for name in SCHEDULES)
         return static + lengths + (("family", family[0]),)
 
@@ -422,14 +437,17 @@ SCHEDULES = tuple(f.name for f in fields(TrainConfig) if f.type == "Schedule")
 IRAT_PARTS = ("icp", "tcp", "ikl", "tkl")  # Method's four switches, traced as 0/1
 
 # The program's inputs, generated from the declarations above: TrainConfig's traced fields,
-# IRAT's four parts as 0/1 switches (so the ablations share one program) and the single
-# critic's reward (so IR, TR, RS and Transfer do). A flax pytree: a sweep stacks many.
+# IRAT's four parts as 0/1 switches (so the ablations share one program), the single
+# critic's reward (so IR, TR, RS and Transfer do) and Transfer's switch update (so a run and
+# its extension do). A flax pytree: a sweep stacks many.
 Hyper = struct.dataclass(type("Hyper", (), {
     "__module__": __name__,
     "__doc__": "The compiled program's inputs: TrainConfig's traced fields, the method's "
-               "switches and its single-critic reward (vmappable for sweeps and seeds).",
+               "switches, its single-critic reward and Transfer's switch update "
+               "(vmappable for sweeps and seeds).",
     "__annotations__": {**{name: Any for name in TRACED_FIELDS},
-                        **{name: float for name in IRAT_PARTS}, "reward": RewardChoice},
+                        **{name: float for name in IRAT_PARTS}, "reward": RewardChoice,
+                        "transfer_update": float},
 }))
 
 

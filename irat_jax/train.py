@@ -317,7 +317,7 @@ class Trainer:
         """``(w_individual, w_team)`` of a reward stream at this update. The single critic of
         IR/TR/RS/Transfer (stream ``"reward"``) reads the traced one-hot ``hyper.reward``
         (:class:`irat_jax.config.RewardChoice`); Transfer switches at update
-        ``round(transfer_switch * n_updates)``."""
+        ``hyper.transfer_update`` (``TrainConfig.transfer_update``)."""
         one, zero = jnp.float32(1.0), jnp.float32(0.0)
         if stream == "individual":
             return one, zero
@@ -326,8 +326,7 @@ class Trainer:
         if stream != "reward":
             raise ValueError(f"unknown reward stream {stream!r}")
         r = hyper.reward
-        switch = jnp.round(hyper.transfer_switch * self.config.n_updates)
-        transferred = (update >= switch).astype(jnp.float32)
+        transferred = (update >= hyper.transfer_update).astype(jnp.float32)
         w_i = r.individual + r.shaped + r.transfer * (1.0 - transferred)
         w_t = r.team + r.shaped * hyper.rs_weight + r.transfer * transferred
         return w_i, w_t

@@ -26,6 +26,7 @@ def test_traced_fields_leave_the_program_and_static_fields_fix_it():
     base = preset("spread", method="ir")
     same = [base.replace(lr=1e-2), base.replace(**{"xi.end": 0.1, "alpha.start": 3.0}),
             base.replace(rs_weight=0.3, transfer_switch=0.9),
+            base.replace(total_steps=4 * base.total_steps),  # a block ignores the budget
             preset("spread", method="tr"), preset("spread", method="transfer")]
     for c in same:
         assert c.program_key() == base.program_key()
@@ -39,10 +40,17 @@ def test_hyper_carries_every_traced_field_and_the_method():
     c = preset("spread", method="rs", rs_weight=0.25, **{"beta.end": 0.5})
     h = c.hyper()
     assert {f.name for f in dataclasses.fields(h)} == (
-        set(cfg.TRACED_FIELDS) | set(cfg.IRAT_PARTS) | {"reward"})
+        set(cfg.TRACED_FIELDS) | set(cfg.IRAT_PARTS) | {"reward", "transfer_update"})
     assert h.rs_weight == 0.25 and h.beta == Schedule(1.5, 0.5, 8000)
     assert h.reward == cfg.RewardChoice(shaped=1.0)
     assert preset("spread", method="klicp").hyper().tcp == 0.0
+    # Transfer's switch update, rounded as the program used to round it: 0.7 is 0.69999999
+    # in float32, times 5 rounds to the float32 3.5, and that rounds half to even to 4;
+    # 0.5 * 5 = 2.5 rounds to 2
+    t = preset("spread", method="transfer", transfer_switch=0.7, eval_every=1,
+               total_steps=5 * c.steps_per_update)
+    assert t.n_updates == 5 and t.hyper().transfer_update == 4.0
+    assert t.replace(transfer_switch=0.5).hyper().transfer_update == 2.0
     # a schedule's ends are leaves, its length is not: a sweep stacks the ends only
     leaves = jax.tree.leaves(h.beta)
     assert leaves == [1.5, 0.5]

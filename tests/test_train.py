@@ -162,6 +162,23 @@ def test_baselines_run_and_use_their_rewards(method, single_critic):
         assert bool(jnp.all((t["pcgrad/conflict"] >= 0) & (t["pcgrad/conflict"] <= 1)))
 
 
+def test_a_block_does_not_depend_on_the_budget():
+    """``program_key`` leaves ``total_steps`` out, so that a run and its extension (or a
+    shorter run of the same config) share one compiled block in ``experiments.loop``: the
+    block of Transfer, whose switch depends on the budget, lowers to the same program for
+    two budgets, and only its input ``transfer_update`` differs."""
+    programs, switches = [], []
+    for steps in (80, 160):
+        config = tiny("attack", "discrete", "transfer", total_steps=steps)
+        trainer = make_train(config)
+        state = jax.eval_shape(trainer.init, jax.random.key(0))
+        block = jax.jit(lambda s, h, t=trainer: t.run(s, h, 1))
+        programs.append(block.lower(state, config.hyper()).as_text())
+        switches.append(config.hyper().transfer_update)
+    assert programs[0] == programs[1]
+    assert switches == [2.0, 4.0]  # round(0.5 * 4), round(0.5 * 8)
+
+
 def test_single_critic_methods_differ_only_in_reward(single_critic):
     """Same key, same program: IR and TR start identically and part as their rewards do."""
     key = jax.random.key(2)
