@@ -448,6 +448,11 @@ def test_run_group_rejects_methods_of_different_programs(tmp_path):
                for m in ("irat", "ir")}
     with pytest.raises(cli.UsageError, match="does not share a program"):
         loop.run_group(configs, 1, 0, {m: tmp_path / m for m in configs})
+    # one program, two budgets: the block is shared, the run's length is not
+    configs = {"irat": configs["irat"],
+               "klicp": cli.build_config("attack", "klicp", "continuous", 800, 2, "paper", {})}
+    with pytest.raises(cli.UsageError, match="'klicp' has total_steps=800, 'irat' 400"):
+        loop.run_group(configs, 1, 0, {m: tmp_path / m for m in configs})
     assert not any(tmp_path.iterdir())
 
 
