@@ -3,11 +3,11 @@ loop, every scenario and action type, and seeds sharded over (fake) devices."""
 
 from __future__ import annotations
 
-import functools
 import os
 import subprocess
 import sys
 import textwrap
+import types
 from pathlib import Path
 
 import jax
@@ -131,6 +131,15 @@ def single_critic():
     return jax.jit(trainer.train)
 
 
+@pytest.fixture(scope="module")
+def ir_parts():
+    """The single-critic trainer (IR, TR and RS are one program: the method enters through
+    hyper) and its parts, each jitted once for the tests that take a rollout apart."""
+    trainer = make_train(tiny("attack", "discrete", "ir", rs_weight=0.5))
+    names = ("_rollout", "_targets", "_values", "_batch", "_grads")
+    return trainer, types.SimpleNamespace(**{n: jax.jit(getattr(trainer, n)) for n in names})
+
+
 @pytest.mark.parametrize("method", [m for m in BASELINES if m != "irat"])
 def test_baselines_run_and_use_their_rewards(method, single_critic):
     config = tiny("attack", "discrete", method, transfer_switch=0.5, rs_weight=0.5)
@@ -207,20 +216,21 @@ def test_every_scenario_action_and_option_runs(scenario, action, method, options
         assert bool(jnp.all(jnp.isfinite(leaf))), jax.tree_util.keystr(path)
 
 
-def test_popart_update_preserves_unnormalised_values(irat):
+def test_popart_update_preserves_unnormalised_values(ir_parts):
     """After the statistics move, the rescaled head predicts the same raw values."""
-    _, trainer, _ = irat
+    trainer, jitted = ir_parts
     rs = trainer.init(jax.random.key(0))
     # the first update moves the fresh statistics (mean 0, std 0.1) to the first returns'
-    rs, traj, _ = jax.jit(trainer._rollout)(rs)
-    values = jax.jit(trainer._values)
+    rs, traj, _ = jitted._rollout(rs)
     gs = trainer._global_state(rs.obs, rs.env_state)  # the critics' input, env.global_state
-    _, _, raw_before = values(rs.params, rs.critic_h, rs.obs, gs, rs.start, rs.value_norms)
-    rs2, _, _ = jax.jit(trainer._targets)(rs, traj, trainer.config.hyper())
+    _, _, raw_before = jitted._values(rs.params, rs.critic_h, rs.obs, gs, rs.start,
+                                      rs.value_norms)
+    rs2, _, _ = jitted._targets(rs, traj, trainer.config.hyper())
     moved = [abs(float(a.moments()[0] - b.moments()[0]))
              for a, b in zip(rs.value_norms, rs2.value_norms, strict=True)]
-    assert min(moved) > 1e-2
-    _, _, raw_after = values(rs2.params, rs.critic_h, rs.obs, gs, rs.start, rs2.value_norms)
+    assert trainer.config.value_norm == "popart" and min(moved) > 1e-2
+    _, _, raw_after = jitted._values(rs2.params, rs.critic_h, rs.obs, gs, rs.start,
+                                     rs2.value_norms)
     for b, a in zip(raw_before, raw_after, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
 
@@ -249,10 +259,11 @@ def test_training_sequences_replay_the_rollout(scenario, method):
     critics = list(rs.params.critics)
     critics[-1] = jax.tree.map(lambda p: p * 1.1 + 0.01, critics[-1])
     rs = rs.replace(params=rs.params.replace(critics=tuple(critics)))
+    rollout, targets_of = jax.jit(trainer._rollout), jax.jit(trainer._targets)
     for _ in range(2):  # the second rollout is checked
         params = rs.params
-        rs, traj, _ = jax.jit(trainer._rollout)(rs)
-        rs_after, targets, _ = jax.jit(trainer._targets)(rs, traj, hyper)
+        rs, traj, _ = rollout(rs)
+        rs_after, targets, _ = targets_of(rs, traj, hyper)
     assert bool(jnp.any(traj.start[1:])), "an episode should start inside the rollout"
     seq = jax.jit(trainer._batch)(traj, targets)
     dist = jax.jit(trainer._actor_dists)(params.actors, seq)
@@ -362,24 +373,21 @@ def _gae_numpy(r, v, v_next, done, gamma, lam):
     return adv
 
 
-@functools.lru_cache(maxsize=1)
-def _ir_trainer():
-    return make_train(tiny("attack", "discrete", "ir", rs_weight=0.5))
 
 
 @pytest.mark.parametrize("method", ["ir", "tr", "rs"])
-def test_single_critic_gradients_equal_hand_built_ppo(method):
+def test_single_critic_gradients_equal_hand_built_ppo(method, ir_parts):
     """IR/TR/RS: the advantage is GAE of the right reward, and the actor gradient is that of a
     plain PPO-clip loss with entropy bonus written here from scratch."""
     import distrax
 
     config = tiny("attack", "discrete", method, rs_weight=0.5)
-    trainer = _ir_trainer()  # IR, TR and RS are one program: the method enters through hyper
+    trainer, jitted = ir_parts
     hyper = config.hyper()
     rs = trainer.init(jax.random.key(4))
-    rs, traj, _ = jax.jit(trainer._rollout)(rs)
+    rs, traj, _ = jitted._rollout(rs)
     norm = rs.value_norms[0]
-    rs2, targets, _ = jax.jit(trainer._targets)(rs, traj, hyper)
+    rs2, targets, _ = jitted._targets(rs, traj, hyper)
 
     # --- the advantage by hand
     r_i, r_t = np.asarray(traj.reward_individual), np.asarray(traj.reward_team)[..., None]
@@ -387,7 +395,7 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     mean, std = (float(x) for x in norm.moments())
     raw = np.asarray(traj.values[0]) * std + mean  # [T, E], one value per env
     gs = trainer._global_state(rs.obs, rs.env_state)
-    _, _, last = jax.jit(trainer._values)(rs.params, rs.critic_h, rs.obs, gs, rs.start,
+    _, _, last = jitted._values(rs.params, rs.critic_h, rs.obs, gs, rs.start,
                                           rs.value_norms)
     v_next = np.concatenate([raw[1:], np.asarray(last[0])[None]], 0)
     done = np.asarray(traj.terminated | traj.truncated, np.float32)[..., None]
@@ -398,9 +406,9 @@ def test_single_critic_gradients_equal_hand_built_ppo(method):
     np.testing.assert_allclose(targets[0]["adv"], adv, rtol=1e-4, atol=1e-4)
 
     # --- the actor gradient by hand, on the whole rollout as one minibatch
-    mb = jax.jit(trainer._batch)(traj, targets)
+    mb = jitted._batch(traj, targets)
     coef = coefficients(hyper, rs2.update)
-    grads, _ = jax.jit(trainer._grads)(rs2.params, mb, coef, hyper)
+    grads, _ = jitted._grads(rs2.params, mb, coef, hyper)
 
     def ppo_loss(actor_params):
         L, S = mb["valid"].shape
