@@ -94,14 +94,14 @@ def test_single_critic_methods_differ_only_in_reward(single_critic):
     "scenario, action, method, options",
     [
         ("spread", "discrete", "irat", {"chunk_len": 0, "value_norm": "running"}),
-        ("predator_prey", "continuous", "ir",
-         {"bootstrap_truncation": True, "activation": "relu", "log_std": "learned",
-          "value_norm": "popart_reference"}),
         ("attack", "continuous", "irat", {"sigma_clip": "zero_to_xi", "kl_reduction": "mean",
                                           "value_norm": "none", "n_minibatches": 2}),
     ],
 )
 def test_every_scenario_action_and_option_runs(scenario, action, method, options):
+    """Whole training runs stay finite with the remaining options. Predator-Prey with relu,
+    a learned log-std, the reference PopArt and bootstrapped truncation: the replay test in
+    tests/test_train.py; every method on every scenario: tests/test_slow.py."""
     config = tiny(scenario, action, method, **options)
     _, m = jax.jit(make_train(config).train)(jax.random.key(1))
     for path, leaf in jax.tree_util.tree_leaves_with_path(m):

@@ -128,9 +128,12 @@ def test_training_sequences_replay_the_rollout(scenario, method):
     starts mid-episode, so its GRUs must restart from stored, non-zero states. Global-state
     critics (IRAT, stacked) and a local-observation critic (Multi-Critic) are both covered."""
     T, E, L = 7, 2, 3
+    # with the options whose forward pass differs (relu, a learned log-std, the reference
+    # PopArt's frozen head) and truncation bootstrapped in the targets
     config = preset(scenario, "continuous", method, n_envs=E, rollout_len=T, chunk_len=L,
                     eval_every=1, total_steps=2 * E * T, env_overrides=(("max_steps", 5),),
-                    same_init=False)
+                    same_init=False, activation="relu", log_std="learned",
+                    value_norm="popart_reference", bootstrap_truncation=True)
     trainer = make_train(config)
     hyper = config.hyper()
     rs = trainer.init(jax.random.key(0))
