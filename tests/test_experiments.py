@@ -85,7 +85,8 @@ def test_commit_is_the_checkouts_and_is_read_when_the_code_is_imported(tmp_path,
     assert runfolder.commit_of(tmp_path) == first + "+dirty"
     (tmp_path / "new.txt").write_text("untracked files do not count\n")
     git("commit", "-q", "-am", "two")
-    assert runfolder.commit_of(tmp_path) not in (first, first + "+dirty")
+    second = git("rev-parse", "HEAD")  # clean again, with new.txt still untracked
+    assert second != first and runfolder.commit_of(tmp_path) == second
     assert runfolder.commit_of(tmp_path / "nowhere") == "unknown"
     # the project's own commit is the one read at import, whatever the checkout does later
     # (a sweep's worktree may move while its process runs)
