@@ -147,12 +147,14 @@ class Schedule:
 SCHEDULE_PARTS = ("start", "end", "updates")
 
 
-def traced(default):
+def traced(default, via: str | None = None):
     """Declare a :class:`TrainConfig` field as *traced*: the compiled program takes it as an
     input (in :class:`Hyper`), so configs that differ only in traced fields share one program
     and can run side by side in one ``vmap``. Every other field is static: it fixes the
-    program. A traced :class:`Schedule` has traced ends and a static length."""
-    return field(default=default, metadata={"traced": True})
+    program. A traced :class:`Schedule` has traced ends and a static length. ``via`` names
+    the host-derived input the program takes in the field's place (a ``TrainConfig``
+    property of that name): the field is still traced, but not itself in ``Hyper``."""
+    return field(default=default, metadata={"traced": True, "via": via})
 
 
 @struct.dataclass
@@ -240,7 +242,8 @@ class TrainConfig:
     rs_weight: float = traced(1.0)  # RS: r_i + rs_weight * r_hat
     mc_weight_individual: float = traced(1.0)  # Multi-Critic advantage weights
     mc_weight_team: float = traced(1.0)
-    transfer_switch: float = traced(0.5)  # fraction of the run after which Transfer uses r_hat
+    # fraction of the run after which Transfer uses r_hat; the program takes the update
+    transfer_switch: float = traced(0.5, via="transfer_update")
 
     def __post_init__(self):
         self.validate()
@@ -297,7 +300,7 @@ class TrainConfig:
         and the method's switches."""
         m = self.method_spec
         values = {}
-        for name in TRACED_FIELDS:
+        for name in INPUT_FIELDS:
             if name in SCHEDULES:
                 s = self.schedule(name)
                 values[name] = s.replace(start=float(s.start), end=float(s.end))
@@ -305,16 +308,15 @@ class TrainConfig:
                 values[name] = float(getattr(self, name))
         switches = {name: float(getattr(m, name)) for name in IRAT_PARTS}
         reward = m.reward if m.reward in fields_of(RewardChoice) else "individual"
-        return Hyper(**values, **switches, reward=RewardChoice.of(reward),
-                     transfer_update=self.transfer_update)
+        derived = {name: getattr(self, name) for name in DERIVED_INPUTS}
+        return Hyper(**values, **switches, reward=RewardChoice.of(reward), **derived)
 
     @property
     def transfer_update(self) -> float:
         """The update from which Transfer learns r_hat: ``round(transfer_switch *
         n_updates)``, rounded half to even in float32 as the program did when it computed it
-        itself. A program input, so that the program does not depend on ``total_steps``
-        (``transfer_switch`` is still in :class:`Hyper`, as every traced field is; the
-        program reads this instead)."""
+        itself. The program's input in ``transfer_switch``'s place, so that the program does
+        not depend on ``total_steps``."""
         return float(np.round(np.float32(self.transfer_switch) * np.float32(self.n_updates)))
 
     def program_key(self) -> tuple:
@@ -433,21 +435,25 @@ def fields_of(cls) -> tuple[str, ...]:
 
 CONFIG_FIELDS = fields_of(TrainConfig)
 TRACED_FIELDS = tuple(f.name for f in fields(TrainConfig) if is_traced(f))
+# the traced fields the program takes as they are, and the inputs derived from the others
+INPUT_FIELDS = tuple(f.name for f in fields(TrainConfig) if is_traced(f) and not f.metadata["via"])
+DERIVED_INPUTS = tuple(f.metadata["via"] for f in fields(TrainConfig)
+                       if is_traced(f) and f.metadata["via"])
 SCHEDULES = tuple(f.name for f in fields(TrainConfig) if f.type == "Schedule")
 IRAT_PARTS = ("icp", "tcp", "ikl", "tkl")  # Method's four switches, traced as 0/1
 
-# The program's inputs, generated from the declarations above: TrainConfig's traced fields,
-# IRAT's four parts as 0/1 switches (so the ablations share one program), the single
-# critic's reward (so IR, TR, RS and Transfer do) and Transfer's switch update (so a run and
-# its extension do). A flax pytree: a sweep stacks many.
+# The program's inputs, generated from the declarations above: TrainConfig's traced fields
+# (Transfer's switch as the update it names, so a run and its extension share a program),
+# IRAT's four parts as 0/1 switches (so the ablations share one program) and the single
+# critic's reward (so IR, TR, RS and Transfer do). A flax pytree: a sweep stacks many.
 Hyper = struct.dataclass(type("Hyper", (), {
     "__module__": __name__,
     "__doc__": "The compiled program's inputs: TrainConfig's traced fields, the method's "
                "switches, its single-critic reward and Transfer's switch update "
                "(vmappable for sweeps and seeds).",
-    "__annotations__": {**{name: Any for name in TRACED_FIELDS},
-                        **{name: float for name in IRAT_PARTS}, "reward": RewardChoice,
-                        "transfer_update": float},
+    "__annotations__": {**{name: Any for name in INPUT_FIELDS},
+                        **{name: float for name in DERIVED_INPUTS + IRAT_PARTS},
+                        "reward": RewardChoice},
 }))
 
 

@@ -39,8 +39,10 @@ def test_traced_fields_leave_the_program_and_static_fields_fix_it():
 def test_hyper_carries_every_traced_field_and_the_method():
     c = preset("spread", method="rs", rs_weight=0.25, **{"beta.end": 0.5})
     h = c.hyper()
+    # Transfer's switch enters as the update it names, not as the fraction
     assert {f.name for f in dataclasses.fields(h)} == (
-        set(cfg.TRACED_FIELDS) | set(cfg.IRAT_PARTS) | {"reward", "transfer_update"})
+        set(cfg.TRACED_FIELDS) - {"transfer_switch"} | set(cfg.IRAT_PARTS)
+        | {"reward", "transfer_update"})
     assert h.rs_weight == 0.25 and h.beta == Schedule(1.5, 0.5, 8000)
     assert h.reward == cfg.RewardChoice(shaped=1.0)
     assert preset("spread", method="klicp").hyper().tcp == 0.0
