@@ -43,6 +43,11 @@ set -uo pipefail
 # Figure 5(c-d), never run before, comes ahead of figure 3's ablations at 2M (which have a
 # 500k section already). The ablations folder's irat is the same run as the baselines' irat
 # (same config, seeds and code): copy that finished folder in before the ablations step.
+# Seeds 4-7 of figure 2(a-d) come next, IRAT, IR and TR first on every panel (the paper's
+# figure 2(d) set; Attack first, whose re-run on other seeds moved IRAT's mean, and
+# Multiwalker, whose IRAT > IR the 4 seeds did not separate), then the other four
+# baselines: the last step is what `reproduce` runs, and it skips the finished methods.
+S47="--seed 4 --seeds 4 --variant reference --steps 2000000 --continue --quiet"
 STEPS=(
   "sensitivity --scenario multiwalker --seeds 4 --out docs/results/sensitivity"
   "reproduce --budget paper --scenarios attack,predator_prey --no-ablations --seeds 4 --out docs/results/paper"
@@ -50,8 +55,11 @@ STEPS=(
   "reproduce --budget paper --scenarios predator_prey --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios predator_prey_positive --no-ablations --seeds 4 --out docs/results/paper"
   "reproduce --budget paper --scenarios predator_prey --actions discrete --no-ablations --seeds 4 --out docs/results/paper"
+  "compare --scenario attack --methods irat,ir,tr $S47 --out docs/results/paper-seeds4-7/attack-continuous"
+  "compare --scenario multiwalker --methods irat,ir,tr ${S47/2000000/6000000} --out docs/results/paper-seeds4-7/multiwalker-continuous"
+  "compare --scenario spread --methods irat,ir,tr $S47 --out docs/results/paper-seeds4-7/spread-continuous"
+  "compare --scenario predator_prey --methods irat,ir,tr $S47 --out docs/results/paper-seeds4-7/predator_prey-continuous"
   "reproduce --budget paper --scenarios spread,attack,predator_prey --no-ablations --seed 4 --seeds 4 --out docs/results/paper-seeds4-7"
-  "compare --scenario multiwalker --methods irat,ir,tr --seed 4 --seeds 4 --variant reference --steps 6000000 --continue --quiet --out docs/results/paper-seeds4-7/multiwalker-continuous"
 )
 WHEELS=(distrax==0.1.9 tfp-nightly==0.26.0.dev20261128 dm-tree==0.1.10 gast==0.7.0 decorator==5.3.2)
 
