@@ -200,6 +200,39 @@ def tables(*folders: Path) -> int:
     return 0
 
 
+REFERENCE = "irat"  # the method every other one is counted against, seed by seed
+
+
+def _seed_table(runs: list[Path], finals: dict, digits: dict) -> str:
+    """Each seed's final team return per method (``finals``: the main table's, over the
+    last tenth), and the cross pairs (each IRAT seed against each seed of the method) in
+    which IRAT's is higher, with the ties: the counts behind the page's "every IRAT seed
+    above every seed of X". Runs that share a seed are not pairs past their first updates,
+    so seeds are compared across the columns, not along them."""
+    by_seed = {r.name: dict(zip(_seeds(r), finals[r.name], strict=True)) for r in runs}
+    seeds = sorted({s for f in by_seed.values() for s in f})
+    ref = np.asarray(finals[REFERENCE])[:, None]
+    lines = ["| method | " + " | ".join(f"seed {s}" for s in seeds)
+             + f" | {REFERENCE} higher, cross pairs |", "|---" * (len(seeds) + 2) + "|"]
+    for r in runs:
+        f, d = by_seed[r.name], digits[r.name]
+        pairs = "-"
+        if r.name != REFERENCE:
+            y = np.asarray(finals[r.name])[None, :]
+            tied = int((ref == y).sum())
+            pairs = f"{int((ref > y).sum())} of {ref.size * y.size}" + (
+                f" ({tied} level)" if tied else "")
+        cells = [f"{f[s]:.{d}f}" if s in f else "" for s in seeds]
+        lines.append(f"| {r.name} | " + " | ".join(cells) + f" | {pairs} |")
+    return "\n".join(lines)
+
+
+def _seeds(run_dir: Path) -> list[int]:
+    """The seeds of a run folder's metrics.csv, in the order :func:`runfolder.read_curves`
+    gives their rows."""
+    return sorted({int(r["seed"]) for r in runfolder.read_rows(run_dir)})
+
+
 def _comparison_table(name: str, runs: list[Path]) -> str:
     """One comparison's tables. Per seed: the mean team return over the evaluations that
     close the last tenth of the run (pi_T; and pi_I, which differs only for IRAT and its
@@ -209,14 +242,15 @@ def _comparison_table(name: str, runs: list[Path]) -> str:
     still unfinished; football and SMAX runs add figure 4's and figure 6's tables."""
     cols = ("eval/team_return", "eval/team_return_individual_policy",
             "eval/exp_individual_reward")
-    lines, budgets = [], set()
+    lines, budgets, finals, places = [], set(), {}, {}
     for run_dir in runs:
         x, ev = runfolder.read_curves(run_dir, cols)
         budgets.add(int(x[-1]))
         last = stats.last_tenth(x)
         team, team_i, ind = (ev[c] for c in cols)
         digits = 1 if np.abs(team).max() >= 20 else 2
-        lines.append(f"| {run_dir.name} | {_pm(team[:, last].mean(1), digits)} | "
+        finals[run_dir.name], places[run_dir.name] = team[:, last].mean(1), digits
+        lines.append(f"| {run_dir.name} | {_pm(finals[run_dir.name], digits)} | "
                      f"{_pm(team[:, 1:].mean(1), digits)} | "
                      f"{_pm(team_i[:, last].mean(1), digits)} | "
                      f"{_pm(ind[:, last].mean(1), 3)} | {_pm(team[:, -1], digits)} |")
@@ -231,6 +265,9 @@ def _comparison_table(name: str, runs: list[Path]) -> str:
     out = [f"## {name}: {team.shape[0]} seeds, {steps} env steps{notes}, last tenth = "
            f"{int(last.sum())} evaluations; configuration: {config}\n\n{TABLE_HEAD}",
            "\n".join(lines) + "\n"]
+    if len(runs) > 1 and any(r.name == REFERENCE for r in runs):
+        out.append(f"### {name}: per seed, team return over the last tenth (pi_T)\n\n"
+                   f"{_seed_table(runs, finals, places)}\n")
     if all(_logged(r, FIGURE4) for r in runs):
         out.append(f"### {name}: figure 4, counts per game (pi_T)\n\n{_figure4_table(runs)}\n")
     counted = [r for r in runs if _logged(r, WINS)]

@@ -5,6 +5,7 @@ stay in [0, 1], and collapse when every resample gives the same value)."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -104,6 +105,29 @@ def test_tables_of_several_folders_end_with_one_aggregate_over_all(tmp_path, cap
     assert reproduce.main(["--tables", str(a), str(tmp_path / "missing")]) == 2
     assert reproduce.main(["--figures", str(a), str(b)]) == 0
     assert (a / "aggregate.png").stat().st_size > 0 and not (b / "aggregate.png").exists()
+
+
+def test_tables_count_the_cross_pairs_behind_every_seed_above_every_seed(tmp_path, capsys):
+    """Each comparison's per-seed table: the main table's final returns seed by seed, and in
+    how many (IRAT seed, baseline seed) pairs IRAT is higher, ties counted apart. Worked by
+    hand: IRAT (3, 5) against IR (1, 4, 5) wins 3 > 1, 5 > 1, 5 > 4 and ties 5 = 5."""
+    from experiments import reproduce
+
+    cmp_dir = tmp_path / "spread-continuous"
+    _complete_run(cmp_dir / "irat", "spread", 2_000_000, [3.0, 5.0])
+    _complete_run(cmp_dir / "ir", "spread", 2_000_000, [1.0, 4.0, 5.0])
+    _complete_run(cmp_dir / "tr", "spread", 2_000_000, [0.0, 0.0])
+    assert reproduce.main(["--tables", str(cmp_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "### spread-continuous: per seed, team return over the last tenth (pi_T)" in out
+    assert "| method | seed 0 | seed 1 | seed 2 | irat higher, cross pairs |" in out
+    assert "| irat | 3.00 | 5.00 |  | - |" in out
+    assert "| ir | 1.00 | 4.00 | 5.00 | 3 of 6 (1 level) |" in out
+    assert "| tr | 0.00 | 0.00 |  | 4 of 4 |" in out
+    # without IRAT there is nothing to count against
+    shutil.rmtree(cmp_dir / "irat")
+    assert reproduce.main(["--tables", str(cmp_dir)]) == 0
+    assert "per seed" not in capsys.readouterr().out
 
 
 def test_each_budget_with_two_scenarios_gets_its_own_aggregate(tmp_path):
