@@ -170,11 +170,13 @@ def _pm(x, digits):
     return f"{m:.{digits}f} ± {ci:.{digits}f}"
 
 
-def tables(*folders: Path) -> int:
+def tables(*folders: Path, windows: str | None = None) -> int:
     """Print, for each comparison folder under each of ``folders``, the markdown table of
     docs/RESULTS.md from its metrics.csv files (:func:`_comparison_table`), or for a
     sensitivity folder its table (:func:`experiments.sensitivity.table`); then one
-    aggregate per budget that two or more scenarios share (:func:`aggregate.table`)."""
+    aggregate per budget that two or more scenarios share (:func:`aggregate.table`).
+    ``windows`` (an evaluation column) adds, per run, each seed's mean of that column over
+    each tenth of the run (:func:`_window_table`)."""
     for folder in folders:
         if not folder.is_dir():
             print(f"error: --tables {folder}: not a folder", file=sys.stderr)
@@ -185,6 +187,8 @@ def tables(*folders: Path) -> int:
         name = runfolder.display_name(cmp_dir, folders)
         if runs:
             print(_comparison_table(name, runs))
+            for run_dir in runs if windows else ():
+                print(_window_table(f"{name}/{run_dir.name}", run_dir, windows))
         elif sensitivity.is_table(cmp_dir):
             print(f"## {name}: the sensitivity table\n\n{sensitivity.table(cmp_dir)}\n")
         else:
@@ -225,6 +229,28 @@ def _seed_table(runs: list[Path], finals: dict, digits: dict) -> str:
         cells = [f"{f[s]:.{d}f}" if s in f else "" for s in seeds]
         lines.append(f"| {r.name} | " + " | ".join(cells) + f" | {pairs} |")
     return "\n".join(lines)
+
+
+def _window_table(name: str, run_dir: Path, column: str) -> str:
+    """Each seed's mean of ``column`` over the evaluations in each tenth of the run, (start,
+    end] (the evaluation before training, at 0 steps, is in none): the "per 200k window"
+    values of the page's 2M-step bullets."""
+    x, ev = runfolder.read_curves(run_dir, (column,))
+    y, edges = ev[column], np.linspace(0.0, x[-1], 11)
+    digits = 3 if "exp_" in column else 1 if np.nanmax(np.abs(y)) >= 20 else 2
+    head = [f"{_steps(a)}-{_steps(b)}" for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    lines = [f"#### {name}: {column}, each seed's mean per tenth of the run\n",
+             "| seed | " + " | ".join(head) + " |", "|---" * 11 + "|"]
+    for seed, row in zip(_seeds(run_dir), y, strict=True):
+        means = [row[(a < x) & (x <= b)].mean() for a, b in zip(edges[:-1], edges[1:],
+                                                                 strict=True)]
+        lines.append(f"| {seed} | " + " | ".join(f"{m:.{digits}f}" for m in means) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _steps(n: float) -> str:
+    """Env steps in a window's label: 0, 200k, 1.2M."""
+    return "0" if n == 0 else f"{n / 1e6:g}M" if n >= 1e6 else f"{n / 1e3:g}k"
 
 
 def _seeds(run_dir: Path) -> list[int]:
@@ -313,14 +339,21 @@ def main(argv=None) -> int:
                     help="only print the result tables of the result folders in each DIR "
                          "(at any depth: --tables docs/results prints the whole page's), "
                          "then one aggregate per budget that two or more scenarios share")
+    ap.add_argument("--windows", nargs="?", const=runfolder.EVAL_COLUMNS[0], default=None,
+                    choices=runfolder.EVAL_COLUMNS, metavar="COLUMN",
+                    help="with --tables: also each run's per-seed mean of COLUMN over each "
+                         "tenth of the run (default column: %(const)s; choices: "
+                         f"{', '.join(runfolder.EVAL_COLUMNS)})")
     ap.add_argument("--smooth", type=int, default=1, metavar="K",
                     help="with --figures: draw each seed's curve as a trailing mean over K "
                          "evaluations (default: %(default)s, the raw evaluations)")
     args = ap.parse_args(argv)
     if args.smooth < 1:
         ap.error(f"--smooth {args.smooth}: must be a whole number of evaluations, 1 or more")
+    if args.windows and not args.tables:
+        ap.error(f"--windows {args.windows}: only with --tables")
     if args.tables:
-        return tables(*map(Path, args.tables))
+        return tables(*map(Path, args.tables), windows=args.windows)
     if args.figures:
         return redraw(*map(Path, args.figures), smooth=args.smooth)
     steps = BUDGETS[args.budget]

@@ -130,6 +130,35 @@ def test_tables_count_the_cross_pairs_behind_every_seed_above_every_seed(tmp_pat
     assert "per seed" not in capsys.readouterr().out
 
 
+def test_windows_average_each_tenth_of_the_run_start_excluded_end_included(tmp_path, capsys):
+    """``--tables --windows``: evaluations every 100k of a 2M run, the value at evaluation e
+    being e for seed 0 and 10 * e for seed 1. Window i, (200k * i, 200k * (i + 1)], holds
+    evaluations 2i + 1 and 2i + 2, so its mean is 2i + 1.5 (times 10); evaluation 0, before
+    training, is in none."""
+    from experiments import reproduce, runfolder
+
+    run_dir = tmp_path / "spread-continuous" / "irat"
+    _complete_run(run_dir, "spread", 2_000_000, [0.0, 0.0])
+    runfolder.write_csv(run_dir / "metrics.csv", [
+        {"seed": s, "eval": e, "env_steps": 100_000 * e, "eval/team_return": k * e,
+         "eval/team_return_individual_policy": 0.0, "eval/exp_individual_reward": 1.0}
+        for s, k in ((0, 1.0), (1, 10.0)) for e in range(21)])
+    assert reproduce.main(["--tables", str(tmp_path), "--windows"]) == 0
+    out = capsys.readouterr().out
+    assert "#### spread-continuous/irat: eval/team_return, each seed's mean per tenth" in out
+    assert "| seed | 0-200k | 200k-400k | 400k-600k |" in out and "| 1.8M-2M |" in out
+    # seed 1 reaches 200, so the table keeps one digit as the main table does
+    assert "| 0 | 1.5 | 3.5 | 5.5 | 7.5 | 9.5 | 11.5 | 13.5 | 15.5 | 17.5 | 19.5 |" in out
+    assert "| 1 | 15.0 | 35.0 | 55.0 |" in out
+    for bad in (["--windows"], ["--tables", str(tmp_path), "--windows", "eval/nope"]):
+        with pytest.raises(SystemExit) as stop:  # one line naming the value and the choices
+            reproduce.main(bad)
+        assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "--windows eval/team_return: only with --tables" in err
+    assert "invalid choice: 'eval/nope'" in err and "'eval/exp_individual_reward'" in err
+
+
 def test_each_budget_with_two_scenarios_gets_its_own_aggregate(tmp_path):
     """Two scenarios at the paper's budget and two at a quarter of it: two aggregates, each
     over its own pair, never one over all four."""
