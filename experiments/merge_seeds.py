@@ -8,10 +8,11 @@ on seeds 0-3 in one sitting and on seeds 4-7 in another reads as one 8-seed run:
 
 Each argument is a run folder, or a comparison folder (one run folder per method), in which
 case every method that all of them hold is merged. The runs must be complete, with equal
-``config`` records and no seed in common. Seed ``s`` is trained from ``jax.random.key(s)``
-in any program, so seeds 4-7 trained on their own are the seeds 4-7 of an 8-seed run:
-bitwise on a CPU, where each device loops over its seeds (tested), and up to float rounding
-where seeds are vmapped (a GPU).
+configurations (as :meth:`TrainConfig.from_dict` reads them, so that folders written
+before a field existed pool with later ones) and no seed in common. Seed ``s`` is
+trained from ``jax.random.key(s)`` in any program, so seeds 4-7 trained on their own are
+the seeds 4-7 of an 8-seed run: bitwise on a CPU, where each device loops over its seeds
+(tested), and up to float rounding where seeds are vmapped (a GPU).
 
 The merged folder holds ``config.json`` (the first run's, with every seed and, under
 ``merged_from``, each source's folder, seeds and commit), ``metrics.csv`` (every source's
@@ -40,15 +41,17 @@ def check(run_dirs: list[Path]) -> None:
         if not runfolder.is_complete(d):
             raise UsageError(f"{d}: not complete (summary.json does not say so); only "
                              f"finished runs are merged")
-    first = runfolder.read_record(run_dirs[0])
+    # compared as loaded, so that a folder written before a field existed (read with its
+    # default) or with the older schedule format pools with one written after
+    first = runfolder.load_run_config(run_dirs[0])[0].to_dict()
     seen: dict[int, Path] = {}
     for d in run_dirs:
-        rec = runfolder.read_record(d)
-        if rec["config"] != first["config"]:
-            diff = sorted(k for k in rec["config"] if rec["config"][k] != first["config"].get(k))
+        config, seeds = runfolder.load_run_config(d)
+        if config.to_dict() != first:
+            diff = sorted(k for k, v in config.to_dict().items() if v != first[k])
             raise UsageError(f"{d}: its config differs from {run_dirs[0]}'s in "
                              f"{', '.join(diff)}; only runs of one configuration are merged")
-        for s in rec["seeds"]:
+        for s in seeds:
             if s in seen:
                 raise UsageError(f"seed {s} is in both {seen[s]} and {d}")
             seen[s] = d
@@ -97,7 +100,10 @@ def main(argv=None) -> int:
     ap.add_argument("folders", nargs="+", type=Path, metavar="FOLDER",
                     help="run folders, or comparison folders, to pool (two or more)")
     ap.add_argument("--out", required=True, type=Path)
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace the merged run folders that OUT already holds (for "
+                         "comparison folders, only OUT/<method> of the methods merged: "
+                         "figures and tables drawn in OUT stay)")
     args = ap.parse_args(argv)
     try:
         if len(args.folders) < 2:
@@ -106,15 +112,20 @@ def main(argv=None) -> int:
             if not f.is_dir():
                 raise UsageError(f"{f}: not a folder")
         jobs = run_groups(args.folders)
-        for run_dirs in jobs.values():  # every merge is checked before anything is written
+        single = len(jobs) == 1 and all((f / "metrics.csv").exists() for f in args.folders)
+        targets = {name: args.out if single else args.out / name for name in jobs}
+        for name, run_dirs in jobs.items():  # every merge is checked before anything is written
             check(run_dirs)
-        runfolder.prepare_out(args.out, args.overwrite)
+            t = targets[name]
+            if t.exists() and any(t.iterdir()) and not args.overwrite:
+                raise UsageError(f"output folder {str(t)!r} already holds files; pass "
+                                 f"--overwrite to replace it")
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    single = len(jobs) == 1 and all((f / "metrics.csv").exists() for f in args.folders)
     for name, run_dirs in jobs.items():
-        merge(run_dirs, args.out if single else args.out / name)
+        runfolder.prepare_out(targets[name], overwrite=True)
+        merge(run_dirs, targets[name])
         print(f"merged {name}: seeds from {len(run_dirs)} folders")
     return 0
 

@@ -652,6 +652,30 @@ def test_merged_seeds_equal_the_seeds_trained_in_one_run(finished, tmp_path, cap
     assert [p.name for p in (tmp_path / "cmp").iterdir()] == ["irat"]
     assert read_csv(tmp_path / "cmp" / "irat" / "metrics.csv") == read_csv(
         finished / "metrics.csv")
+    # merging again: refused without --overwrite; with it, only the merged method folders
+    # are replaced, and a figure drawn in the comparison folder stays
+    (tmp_path / "cmp" / "curves.png").write_bytes(b"drawn")
+    again = [str(tmp_path / "cmp0"), str(tmp_path / "cmp1"), "--out", str(tmp_path / "cmp")]
+    capsys.readouterr()
+    assert merge_seeds.main(again) == 2
+    assert "already holds files; pass --overwrite" in capsys.readouterr().err
+    assert merge_seeds.main(again + ["--overwrite"]) == 0
+    assert (tmp_path / "cmp" / "curves.png").read_bytes() == b"drawn"
+    assert read_csv(tmp_path / "cmp" / "irat" / "metrics.csv") == read_csv(
+        finished / "metrics.csv")
+    # a folder written before env_overrides existed and while schedules were three fields
+    # (as figure 2's seeds 0-3 were) pools with one written now
+    old = tmp_path / "old1"
+    shutil.copytree(tmp_path / "s1", old)
+    rec = json.loads((old / "config.json").read_text())
+    del rec["config"]["env_overrides"]
+    for part, value in rec["config"].pop("xi").items():
+        rec["config"][f"xi_{part}"] = value
+    (old / "config.json").write_text(json.dumps(rec))
+    assert merge_seeds.main([str(tmp_path / "s0"), str(old), "--out",
+                             str(tmp_path / "merged-old")]) == 0
+    assert read_csv(tmp_path / "merged-old" / "metrics.csv") == read_csv(
+        finished / "metrics.csv")
     capsys.readouterr()
     never = tmp_path / "never"
     assert merge_seeds.main([str(tmp_path / "s0"), str(tmp_path / "s0"), "--out",
