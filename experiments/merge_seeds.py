@@ -43,12 +43,15 @@ def check(run_dirs: list[Path]) -> None:
                              f"finished runs are merged")
     # compared as loaded, so that a folder written before a field existed (read with its
     # default) or with the older schedule format pools with one written after
-    first = runfolder.load_run_config(run_dirs[0])[0].to_dict()
+    first = None
     seen: dict[int, Path] = {}
     for d in run_dirs:
         config, seeds = runfolder.load_run_config(d)
-        if config.to_dict() != first:
-            diff = sorted(k for k, v in config.to_dict().items() if v != first[k])
+        record = config.to_dict()
+        if first is None:
+            first = record
+        elif record != first:
+            diff = sorted(k for k, v in record.items() if v != first[k])
             raise UsageError(f"{d}: its config differs from {run_dirs[0]}'s in "
                              f"{', '.join(diff)}; only runs of one configuration are merged")
         for s in seeds:
