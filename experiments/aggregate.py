@@ -7,8 +7,12 @@ bootstrap 95% interval.
   tenth of the run, as in the tables.
 * Normalised per scenario by min-max over every run of every method in that scenario, so
   that each scenario weighs the same; 0 is the worst run there, 1 the best.
-* IQM: the mean of the middle 50% of all normalised runs, pooled over scenarios
-  (``scipy.stats.trim_mean(x, 0.25)``).
+* IQM: the mean of the middle 50% of the normalised runs pooled over scenarios, each
+  scenario weighing the same: a run of a scenario with n runs weighs 1/n of that scenario's
+  share, so that a panel with 8 seeds counts as much as one with 4. With the same number of
+  runs in every scenario, and a multiple of 4 runs in all, this is
+  ``scipy.stats.trim_mean(x, 0.25)`` of the pooled runs, as rliable computes it; where the
+  counts differ, the runs that straddle a quartile count in part.
 * Probability of improvement ``P(X > Y)``: per scenario the fraction of (IRAT run, baseline
   run) pairs where IRAT's final return is higher, ties counting half, averaged over the
   scenarios.
@@ -51,10 +55,24 @@ def normalise(scores: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {m: (v - lo) / span for m, v in scores.items()}
 
 
-def iqm(x) -> float:
-    from scipy.stats import trim_mean
+def iqm(tasks) -> float:
+    """Interquartile mean of ``tasks`` (one array of runs per scenario, or one array for one
+    scenario), each scenario weighing the same. The weights are integers (4 * lcm of the run
+    counts / a run's scenario count), so the quartiles fall on exact boundaries."""
+    from math import lcm
 
-    return float(trim_mean(np.asarray(x, np.float64), 0.25))
+    tasks = [np.asarray(tasks, np.float64)] if np.ndim(tasks[0]) == 0 else [
+        np.asarray(t, np.float64) for t in tasks]
+    common = lcm(*(len(t) for t in tasks))
+    values = np.concatenate(tasks)
+    weights = np.concatenate([np.full(len(t), 4 * common // len(t)) for t in tasks])
+    order = np.argsort(values, kind="stable")
+    values, weights = values[order], weights[order]
+    upper = np.cumsum(weights)
+    quarter = len(tasks) * common  # a quarter of the total weight, 4 * len(tasks) * common
+    inside = np.clip(np.minimum(upper, 3 * quarter) - np.maximum(upper - weights, quarter),
+                     0, None)
+    return float(inside @ values / (2 * quarter))
 
 
 def probability_of_improvement(xs: list, ys: list) -> float:
@@ -80,10 +98,10 @@ def _interval(samples: list, statistic, confidence=0.95):
 
 
 def iqm_interval(tasks: list) -> tuple[float, float, float]:
-    """IQM of the runs pooled over ``tasks`` (one array per scenario), and its stratified
-    bootstrap interval."""
-    point = iqm(np.concatenate(tasks))
-    low, high = _interval(tasks, lambda *t: iqm(np.concatenate(t)))
+    """IQM of the runs pooled over ``tasks`` (one array per scenario, each weighing the
+    same), and its stratified bootstrap interval."""
+    point = iqm(tasks)
+    low, high = _interval(tasks, lambda *t: iqm(list(t)))
     return point, low, high
 
 

@@ -24,6 +24,26 @@ def test_iqm_is_the_mean_of_the_middle_half():
     assert aggregate.iqm(np.arange(1, 9)) == pytest.approx((3 + 4 + 5 + 6) / 4)
 
 
+def test_iqm_weighs_each_scenario_the_same():
+    # scenario A: 0 and 0.4, a quarter of the weight each; scenario B: four runs at 1, an
+    # eighth each. Sorted: 0 (0-0.25), 0.4 (0.25-0.5), 1 (0.5-1); the middle half is 0.4
+    # over 0.25-0.5 and 1 over 0.5-0.75: (0.25 * 0.4 + 0.25 * 1) / 0.5 = 0.7. Pooling the
+    # six runs unweighted would give trim_mean([0, 0.4, 1, 1, 1, 1], 0.25) = 0.85.
+    assert aggregate.iqm([[0.0, 0.4], [1.0] * 4]) == pytest.approx(0.7)
+    # so a scenario's runs repeated leave it where it was
+    a, b = [0.1, 0.5, 0.9], [0.2, 0.3, 0.8]
+    assert aggregate.iqm([a, b * 3]) == pytest.approx(aggregate.iqm([a, b]))
+
+
+def test_iqm_with_equal_counts_is_scipys_trimmed_mean_of_the_pooled_runs():
+    from scipy.stats import trim_mean
+
+    rng = np.random.default_rng(1)
+    for n_tasks, n_runs in ((9, 4), (3, 8), (2, 2)):
+        tasks = list(rng.random((n_tasks, n_runs)))
+        assert aggregate.iqm(tasks) == pytest.approx(trim_mean(np.concatenate(tasks), 0.25))
+
+
 def test_normalise_is_min_max_over_all_methods_of_a_scenario():
     out = aggregate.normalise({"a": np.array([2.0, 4.0]), "b": np.array([6.0])})
     np.testing.assert_allclose(out["a"], [0.0, 0.5])
