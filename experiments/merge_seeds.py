@@ -15,7 +15,8 @@ the seeds 4-7 of an 8-seed run: bitwise on a CPU, where each device loops over i
 (tested), and up to float rounding where seeds are vmapped (a GPU).
 
 The merged folder holds ``config.json`` (the first run's, with every seed and, under
-``merged_from``, each source's folder, seeds and commit), ``metrics.csv`` (every source's
+``merged_from``, each source's folder, as a path relative to the merged folder so that the
+record holds on any checkout, its seeds and commit), ``metrics.csv`` (every source's
 rows, in seed order) and ``summary.json`` (recomputed over all seeds). It has no
 checkpoint: to train on, extend each source and merge again.
 """
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -68,9 +70,10 @@ def merge(run_dirs: list[Path], out: Path) -> None:
     rows.sort(key=lambda r: (int(r["seed"]), int(r["eval"])))
     seeds = sorted(s for rec in records for s in rec["seeds"])
     out.mkdir(parents=True, exist_ok=True)
+    # each source's commit and CPU: sources made apart may differ at float rounding
     merged = dict(records[0], seeds=seeds, merged_from=[
-        {"folder": str(d), "seeds": rec["seeds"], "commit": rec["versions"].get("commit"),
-         "cpu": rec["versions"].get("cpu")}  # sources made apart may differ at rounding
+        {"folder": os.path.relpath(d.resolve(), out.resolve()), "seeds": rec["seeds"],
+         "commit": rec["versions"].get("commit"), "cpu": rec["versions"].get("cpu")}
         for d, rec in zip(run_dirs, records, strict=True)])
     runfolder.atomic_write(out / "config.json", json.dumps(merged, indent=2))
     runfolder.write_csv(out / "metrics.csv", rows)

@@ -640,6 +640,7 @@ def test_merged_seeds_equal_the_seeds_trained_in_one_run(finished, tmp_path, cap
     saved = json.loads((out / "config.json").read_text())
     assert saved["seeds"] == [0, 1] and [m["seeds"] for m in saved["merged_from"]] == [[0], [1]]
     assert [m["cpu"] for m in saved["merged_from"]] == [runfolder.host_cpu()] * 2
+    assert [m["folder"] for m in saved["merged_from"]] == ["../s0", "../s1"]  # from OUT
     merged, whole = (json.loads((d / "summary.json").read_text()) for d in (out, finished))
     assert merged["status"] == "complete" and merged["n_seeds"] == 2
     assert merged["metrics"] == whole["metrics"]
