@@ -19,6 +19,7 @@ from experiments.plots import plot_curves
 from experiments.runfolder import (
     earlier_wall_time,
     metric_rows,
+    record_resume,
     summarise,
     write_config,
     write_csv,
@@ -131,6 +132,7 @@ def run_group(configs: dict, n_seeds: int, base_seed: int, outs: dict, *, resume
         evals = {k: np.asarray(v) for k, v in evals.items()}
         train = {k: np.asarray(v) for k, v in train.items()}
         echo(f"resuming {out} from evaluation block {start_block}/{first.n_evals}")
+        record_resume(out, start_block * first.eval_every * first.steps_per_update)
     else:
         for name in labels:
             write_config(outs[name], configs[name], seeds, name, devices, provenance)

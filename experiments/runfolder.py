@@ -181,6 +181,18 @@ def record_extension(out: Path, config: TrainConfig):
     atomic_write(path, json.dumps(saved, indent=2, default=str))
 
 
+def record_resume(out: Path, from_steps: int):
+    """Append the part that resumes run folder ``out`` at ``from_steps`` env steps per seed
+    to ``config.json``'s ``resumed`` list, with the commit and CPU it runs on: the folder's
+    ``versions`` name its first part only, and a part resumed in a later sitting may run
+    other code or on another CPU model (whose numbers differ at float rounding)."""
+    path = Path(out) / "config.json"
+    saved = json.loads(path.read_text())
+    saved.setdefault("resumed", []).append(
+        {"from_steps": int(from_steps), "commit": source_commit(), "cpu": host_cpu()})
+    atomic_write(path, json.dumps(saved, indent=2, default=str))
+
+
 def versions() -> dict:
     import flax
     import optax

@@ -127,6 +127,10 @@ def test_resume_equals_uninterrupted(finished, tmp_path):
     np.testing.assert_allclose(resumed["env_steps_per_s"], 200 * 2 / part["wall_time_s"])
     before = resumed["wall_time_s"] - part["wall_time_s"]
     assert 0 < before <= first_wall * (1 + 1e-6), (before, first_wall)
+    # config.json names the resumed part's step, commit and CPU (versions name the first's)
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["resumed"] == [{"from_steps": 100, "commit": runfolder.source_commit(),
+                                 "cpu": runfolder.host_cpu()}]
 
 
 def test_extend_equals_a_run_trained_that_long_at_once(finished, tmp_path):
@@ -141,6 +145,7 @@ def test_extend_equals_a_run_trained_that_long_at_once(finished, tmp_path):
     saved = json.loads((out / "config.json").read_text())
     assert saved["config"]["total_steps"] == 300
     assert [(e["from_steps"], e["to_steps"]) for e in saved["extended"]] == [(200, 300)]
+    assert [e["from_steps"] for e in saved["resumed"]] == [200]
     assert json.loads((out / "summary.json").read_text())["status"] == "complete"
 
 
