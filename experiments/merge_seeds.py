@@ -16,7 +16,8 @@ the seeds 4-7 of an 8-seed run: bitwise on a CPU, where each device loops over i
 
 The merged folder holds ``config.json`` (the first run's, with every seed and, under
 ``merged_from``, each source's folder, as a path relative to the merged folder so that the
-record holds on any checkout, its seeds and commit), ``metrics.csv`` (every source's
+record holds on any checkout, its seeds, commit and CPU, and its ``resumed`` and
+``extended`` parts where it has them), ``metrics.csv`` (every source's
 rows, in seed order) and ``summary.json`` (recomputed over all seeds). It has no
 checkpoint: to train on, extend each source and merge again.
 """
@@ -70,10 +71,14 @@ def merge(run_dirs: list[Path], out: Path) -> None:
     rows.sort(key=lambda r: (int(r["seed"]), int(r["eval"])))
     seeds = sorted(s for rec in records for s in rec["seeds"])
     out.mkdir(parents=True, exist_ok=True)
-    # each source's commit and CPU: sources made apart may differ at float rounding
-    merged = dict(records[0], seeds=seeds, merged_from=[
+    # each source's commit and CPU (sources made apart may differ at float rounding) and the
+    # history of its parts, which belongs to that source, not to the pooled folder
+    parts = ("resumed", "extended")
+    merged = {k: v for k, v in records[0].items() if k not in parts}
+    merged.update(seeds=seeds, merged_from=[
         {"folder": os.path.relpath(d.resolve(), out.resolve()), "seeds": rec["seeds"],
-         "commit": rec["versions"].get("commit"), "cpu": rec["versions"].get("cpu")}
+         "commit": rec["versions"].get("commit"), "cpu": rec["versions"].get("cpu"),
+         **{k: rec[k] for k in parts if k in rec}}
         for d, rec in zip(run_dirs, records, strict=True)])
     runfolder.atomic_write(out / "config.json", json.dumps(merged, indent=2))
     runfolder.write_csv(out / "metrics.csv", rows)

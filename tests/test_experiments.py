@@ -639,6 +639,10 @@ def test_merged_seeds_equal_the_seeds_trained_in_one_run(finished, tmp_path, cap
     one[one.index("--seeds") + 1] = "1"
     for seed in (0, 1):
         assert run_cli.main(one + ["--seed", str(seed), "--out", str(tmp_path / f"s{seed}")]) == 0
+    # a source's history of parts stays with that source in merged_from
+    record = json.loads((tmp_path / "s0" / "config.json").read_text())
+    part = {"from_steps": 100, "commit": "abc", "cpu": "elsewhere"}
+    (tmp_path / "s0" / "config.json").write_text(json.dumps(dict(record, resumed=[part])))
     out = tmp_path / "merged"
     assert merge_seeds.main([str(tmp_path / "s0"), str(tmp_path / "s1"), "--out", str(out)]) == 0
     assert read_csv(out / "metrics.csv") == read_csv(finished / "metrics.csv")
@@ -646,6 +650,8 @@ def test_merged_seeds_equal_the_seeds_trained_in_one_run(finished, tmp_path, cap
     assert saved["seeds"] == [0, 1] and [m["seeds"] for m in saved["merged_from"]] == [[0], [1]]
     assert [m["cpu"] for m in saved["merged_from"]] == [runfolder.host_cpu()] * 2
     assert [m["folder"] for m in saved["merged_from"]] == ["../s0", "../s1"]  # from OUT
+    assert "resumed" not in saved and [m.get("resumed") for m in saved["merged_from"]] == [
+        [part], None]
     merged, whole = (json.loads((d / "summary.json").read_text()) for d in (out, finished))
     assert merged["status"] == "complete" and merged["n_seeds"] == 2
     assert merged["metrics"] == whole["metrics"]
