@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from envs.football.physics import X_M, norm, unit
+from envs.football.physics import X_M, Y_M, interception_point, norm, unit
 
 LEFT_GK, RIGHT_GK = 0, 5
 CONTROLLED = slice(1, 5)  # CF, RM, LB, RB of the left team
@@ -52,6 +52,27 @@ def freest(pos, candidates, opponents, exclude):
     return jnp.argmax(jnp.where(candidates == exclude, -jnp.inf, gap))
 
 
+def zone(s, p):
+    """``[4, 2]`` the right outfielders' places in their defensive line: ``line_depth``
+    goal-side of the averaged ball ``s.focus``, ``line_spacing`` apart across the pitch in the
+    order they stand in (the order-keeping assignment of players to places), inside the
+    field and in front of their keeper. Once the ball is in play, each also keeps
+    ``mark_buffer`` goal-side of the attacker of his rank across the pitch (GRF's defenders
+    keep closer to the goal than their man; before the first touch they hold formation only,
+    so GRF's idle attackers end up offside)."""
+    y = s.pos[RIGHT_OUTFIELD, 1]
+    rank = jnp.argsort(jnp.argsort(y)).astype(jnp.float32)
+    half = p.field_half_width * Y_M - 2.0
+    centre = jnp.clip(s.focus[1], -half + 1.5 * p.line_spacing, half - 1.5 * p.line_spacing)
+    across = jnp.clip(centre + p.line_spacing * (rank - 1.5), -half, half)
+    # his man: the attacker of the same rank across the pitch
+    man_x = s.pos[CONTROLLED, 0][jnp.argsort(s.pos[CONTROLLED, 1])][rank.astype(jnp.int32)]
+    depth = s.focus[0] + p.line_depth
+    depth = jnp.where(s.in_play, jnp.maximum(depth, man_x + p.mark_buffer), depth)
+    depth = jnp.minimum(depth, p.goal_line * X_M - 4.0)
+    return jnp.stack([depth, across], axis=1)
+
+
 def decide(s, p, react_draw, pass_draw):
     """The scripted players' intentions this step.
 
@@ -65,19 +86,20 @@ def decide(s, p, react_draw, pass_draw):
     owner_team = jnp.where(s.owner < 0, -1, s.owner // 5)
     carrier_pos = pos[jnp.clip(s.owner, 0, 9)]
 
-    # Defending: the nearest outfield player contains the carrier (or runs to a loose ball),
-    # the others mark their man goal-side.
-    d_ball = norm(pos[RIGHT_OUTFIELD] - ball)
-    chaser = jnp.argmin(d_ball)
+    # Defending: the outfielder who can meet the ball first runs to where he meets it (GRF's
+    # designated player: nearly every right reception in GRF's scripted play was his) or,
+    # the ball at a left player's feet, contains him; the others hold the line (zone).
+    speed = jnp.full(4, p.sprint_speed)
+    meet, meet_steps = interception_point(ball, s.ball_vel[:2], pos[RIGHT_OUTFIELD], speed, p)
+    chaser = jnp.argmin(meet_steps)
     contain = ball + p.contain_distance * unit(goal - ball)
-    # A loose ball nearer to a left player than to any right one counts as the left team's
-    # (GRF's team possession): the chaser contains instead of running onto it (measured:
-    # GRF's difficulty-0.05 defenders leave a loose ball at an idle left player's feet).
-    left_nearer = norm(pos[CONTROLLED] - ball).min() < d_ball.min()
-    left_ball = (owner_team == 0) | ((s.owner < 0) & left_nearer)
-    chase = jnp.where(left_ball, contain, ball)
-    mark = pos[CONTROLLED] + p.mark_distance * unit(goal - pos[CONTROLLED])
-    target_def = mark.at[chaser].set(chase)
+    # A slow loose ball within reach of a left player counts as his (GRF's team possession:
+    # its difficulty-0.05 defenders left a ball lying at an idle left player's feet).
+    at_left_feet = (norm(pos[CONTROLLED] - ball).min() < p.control_radius) & (
+        norm(s.ball_vel[:2]) < 0.2)  # slower than 2 m/s
+    left_ball = (owner_team == 0) | ((s.owner < 0) & at_left_feet)
+    chase = jnp.where(left_ball, contain, jnp.where(s.owner < 0, meet[chaser], ball))
+    target_def = zone(s, p).at[chaser].set(chase)
 
     # Attacking: the carrier heads for the left goal, the rest spread out ahead of him.
     support = jnp.stack([jnp.full(4, carrier_pos[0] - 5.0), _SUPPORT_Y], axis=1)

@@ -99,6 +99,7 @@ from envs.football.physics import (
     Y_M,
     ball_flight,
     closest_approach,
+    interception_point,
     kick_velocity,
     move_players,
     norm,
@@ -120,7 +121,6 @@ ACTION_NAMES = ("idle", "left", "top_left", "top", "top_right", "right", "bottom
 # Game modes (GRF's order).
 NORMAL, GOAL_KICK, FREE_KICK, CORNER, THROW_IN = 0, 2, 3, 4, 5
 CONTROL = 9  # ``pending`` while a new carrier controls the ball (no kick yet)
-PREDICT_STEPS = 15  # the magnet's look-ahead along a loose ball's path, steps (a guess)
 N_SHARED = 20  # uniform draws per step for the shared events; then one per player
 N_RANDOM = N_SHARED + N_PLAYERS
 BALL_RADIUS = 0.11  # metres: GRF reports a ball at rest at z = 0.11
@@ -168,8 +168,12 @@ class FootballParams:
     roll_slow: float = 0.16  # m/s per step below roll_slow_below
     roll_slow_below: float = 2.0
     pass_distances: tuple = (12.0, 23.0, 34.0)  # receiver distances of the measurements
-    short_pass_speed: tuple = (14.8, 23.8, 30.6)  # m/s
-    short_pass_rise: tuple = (1.4, 2.6, 4.6)  # vertical m/s
+    # Short passes: the median speed and rise GRF 2.10.2's scripted-play short passes left
+    # with, by the distance to the teammate they went to (164 passes of four policies,
+    # tools/gfootball/pass_target.py); the 12/23/34 m probes above gave 14.8, 23.8, 30.6.
+    short_pass_distances: tuple = (4.0, 7.0, 10.0, 15.0, 21.5, 30.0, 47.0, 80.0)
+    short_pass_speed: tuple = (11.3, 12.4, 13.8, 18.4, 19.3, 23.6, 23.7, 25.3)  # m/s
+    short_pass_rise: tuple = (0.9, 0.8, 1.2, 1.7, 2.9, 4.4, 4.8, 5.3)  # vertical m/s
     long_pass_speed: tuple = (16.1, 27.6, 30.6)
     long_pass_rise: tuple = (1.6, 3.1, 5.9)
     high_pass_speed: tuple = (12.6, 18.1, 24.9)
@@ -181,6 +185,10 @@ class FootballParams:
     # 9 steps after he gains it, GRF 2.10.2 (tools/gfootball/reception.py), less the wind-up
     high_pass_delay: int = 4
     pass_error: float = 0.04  # radians, uniform half-width (not measured)
+    pass_reach: float = 80.0  # metres along the passer's direction from which the receiver
+    # rating measures (GRF's AI_GetPass "manual target"); fitted to the teammate GRF 2.10.2's
+    # short passes went to (tools/gfootball/pass_target.py: 85 % of the pass farmer's, 93 % of
+    # farm_forward's predicted, against 27 % and 49 % by facing and distance)
     shot_error: float = 0.15  # radians, uniform half-width (not measured)
     control_radius: float = 0.6  # possession registers at 0.46-0.53 m
     predict_decay: float = 0.93  # measured rolling factor a step at 8-15 m/s
@@ -214,7 +222,17 @@ class FootballParams:
     contain_distance: float = 5.0  # measured: under the scripted policies GRF's nearest
     # defender is a median 3.1-6.5 m from a left carrier (6.0 for the pass farmer; 1.6 m
     # in a probe with a standing carrier); tools/gfootball/scripted_play.py records
-    mark_distance: float = 2.0
+    # Zonal defence: the right outfielders hold a line ``line_depth`` goal-side of ``focus``
+    # (the ball's position averaged with weight ``focus_rate`` a step), ``line_spacing``
+    # apart across, in their current order across the pitch; the one nearest the ball
+    # contains or chases it. (GRF's team AI shifts a formation with the ball's position
+    # averaged over 2-3.5 s, teamAIcontroller.cpp; its difficulty-0.05 defenders stood a
+    # median 3.8-13.8 m from the nearest attacker under the pass farmer, where man-marking
+    # at 2 m put this bot's in every passing lane: tools/gfootball/defence.py.)
+    focus_rate: float = 0.067  # 1 / (1.5 s): the mean age of GRF's 3 s average (a guess)
+    line_depth: float = 2.0  # metres; fitted, tools/gfootball/defence.py
+    line_spacing: float = 6.0  # metres; fitted, tools/gfootball/defence.py
+    mark_buffer: float = 4.0  # metres goal-side of his man (GRF's bufferDistance)
     press_radius: float = 3.0
     bot_pass_prob: float = 0.05
     # --- table B.3 ---
@@ -258,6 +276,8 @@ class FootballState:
     dribble: jax.Array  # [4] bool
     history: jax.Array  # [4, 4] the last 4 actions, newest last
     bot_dir: jax.Array  # [10, 2] the scripted players' current movement direction
+    focus: jax.Array  # [2] the ball's averaged position, where the bot's line shifts to
+    in_play: jax.Array  # a player has had the ball since the reset
     game_mode: jax.Array
     step: jax.Array
 
@@ -281,20 +301,31 @@ def offside_flags(pos, ball):
     return left & (pos[:, 0] > line) & (pos[:, 0] > 0.0)
 
 
-def interception_point(ball, ball_vel, pos, speed, p):
-    """``[P, 2]`` where each player at ``pos`` can first meet a loose ball, and ``[P]`` in how
-    many steps: the earliest of its predicted positions (decaying by ``predict_decay`` a
-    step, for ``PREDICT_STEPS`` steps) that he can reach at ``speed [P]`` metres a step by
-    then, else the last one (and the steps to run there after it).
-    (GRF's designated player runs to where the ball will be, ``AI_GetToBallMovement``.)"""
-    k = jnp.arange(1, PREDICT_STEPS + 1, dtype=jnp.float32)
-    travelled = (1.0 - p.predict_decay**k) / (1.0 - p.predict_decay)
-    path = ball + travelled[:, None] * ball_vel  # [K, 2]
-    gap = norm(path[None] - pos[:, None])  # [P, K]
-    ok = gap <= speed[:, None] * k[None]
-    first = jnp.where(ok.any(1), jnp.argmax(ok, axis=1), PREDICT_STEPS - 1)
-    steps = jnp.where(ok.any(1), first + 1.0, PREDICT_STEPS + gap[:, -1] / speed)
-    return path[first], steps
+def pass_lead(distance):
+    """Steps by which a pass leads its receiver ``distance`` metres away: GRF's estimate of a
+    pass's duration, ``0.7 clip(0.3 + 0.05 d, 0, 1)^0.7`` seconds (AI_GetPass)."""
+    return 0.7 * jnp.clip(0.3 + 0.05 * distance, 0.0, 1.0) ** 0.7 / DT
+
+
+def pass_receiver(s, passer, p):
+    """The left player (0-4, the keeper included) a left passer plays to, rated as GRF rates
+    its candidates: the smallest ``0.8 clip(|t - m| / 70 m, 0, 1)^0.8 + angle(t - me, d) / pi``,
+    ``t`` the mate led by :func:`pass_lead`, ``d`` the passer's sticky direction (his facing
+    without one) and ``m`` the point ``pass_reach`` metres along it. A carrier running back
+    thus plays to his own keeper, as GRF's do (the ball then ends the episode in the
+    backcourt)."""
+    mates = jnp.arange(0, 5)
+    agent = jnp.clip(passer - 1, 0, N_AGENTS - 1)
+    has_dir = s.direction[agent] > 0
+    d = jnp.where(has_dir, jnp.asarray(DIRECTIONS)[s.direction[agent]], s.facing[passer])
+    d = unit(d)
+    rel = s.pos[mates] - s.pos[passer]
+    target = s.pos[mates] + s.vel[mates] * pass_lead(norm(rel))[:, None]
+    manual = s.pos[passer] + p.pass_reach * d
+    distance = 0.8 * jnp.clip(norm(target - manual) / 70.0, 0.0, 1.0) ** 0.8
+    cos = jnp.sum(unit(target - s.pos[passer]) * d, axis=-1)
+    angle = jnp.arccos(jnp.clip(cos, -1.0, 1.0)) / jnp.pi
+    return mates[jnp.argmin(jnp.where(mates == passer, jnp.inf, distance + angle))]
 
 
 def at_feet(pos, facing, holder, p):
@@ -356,7 +387,7 @@ class Football(MultiAgentEnv):
             direction=jnp.zeros(N_AGENTS, jnp.int32),
             sprint=jnp.zeros(N_AGENTS, bool), dribble=jnp.zeros(N_AGENTS, bool),
             history=jnp.zeros((N_AGENTS, 4), jnp.int32), bot_dir=jnp.zeros((N_PLAYERS, 2)),
-            game_mode=jnp.int32(NORMAL), step=jnp.int32(0))
+            focus=ball[:2], in_play=jnp.bool_(False), game_mode=jnp.int32(NORMAL), step=jnp.int32(0))
         return self.observe(state, params), state
 
     # -- masks -----------------------------------------------------------------------------
@@ -415,9 +446,9 @@ class Football(MultiAgentEnv):
         timer = jnp.where(kicked, 0, jnp.maximum(timer, 0))
         origin = s.ball[:2]
         receiver = jnp.where(carrier >= 5, bot_target[carrier],
-                             self._pass_receiver(s, carrier, kind))
-        lead = jnp.clip(norm(s.pos[receiver] - origin) / 2.0, 0.0, 15.0)  # ~20 m/s ball
-        aim_pass = s.pos[receiver] + s.vel[receiver] * lead
+                             pass_receiver(s, carrier, p))
+        aim_pass = s.pos[receiver] + s.vel[receiver] * pass_lead(
+            norm(s.pos[receiver] - s.pos[carrier]))
         goal = bot.right_goal(p)
         keeper_y = s.pos[bot.RIGHT_GK, 1]
         far_post = jnp.where(keeper_y >= origin[1], -0.6, 0.6) * p.goal_half_width * Y_M
@@ -595,6 +626,7 @@ class Football(MultiAgentEnv):
             pending_timer=timer, pass_from=pass_from, pass_offside=pass_offside,
             direction=direction, sprint=sprint,
             dribble=dribble & (owner == agents), history=history, bot_dir=bot_dir,
+            focus=s.focus + p.focus_rate * (ball[:2] - s.focus), in_play=s.in_play | (owner >= 0),
             game_mode=game_mode, step=step)
         terminated = goal_scored | backcourt
         truncated = (step >= p.max_steps) & ~terminated
@@ -609,18 +641,6 @@ class Football(MultiAgentEnv):
         return (self.observe(new, p), new,
                 Rewards(individual=individual * p.reward_scale, team=team * p.reward_scale),
                 Done(terminated=terminated, truncated=truncated), info)
-
-    def _pass_receiver(self, s, passer, kind):
-        """The left teammate (players 1-4) a left passer aims at: the best facing one, short
-        passes preferring near mates (within ~20 m) and long or high passes far ones."""
-        mates = jnp.arange(1, 5)
-        rel = s.pos[mates] - s.pos[passer]
-        d = norm(rel) / 20.0
-        facing = jnp.sum(unit(rel) * s.facing[passer], axis=-1)
-        score = facing + jnp.where(kind == bot.SHORT, -d, 0.5 * d)
-        score = jnp.where(mates == passer, -jnp.inf, score)
-        return mates[jnp.argmax(score)]
-
 
 def _in_grf_units(s: FootballState) -> FootballState:
     """The state as GRF's observations give it: positions and per-step directions in GRF

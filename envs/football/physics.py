@@ -15,6 +15,7 @@ import numpy as np
 
 X_M, Y_M = 54.4, 83.6  # metres per GRF observation unit along x and y (measured)
 GRF_SCALE = np.array([X_M, Y_M], np.float32)
+PREDICT_STEPS = 15  # the look-ahead along a loose ball's path, steps (a guess)
 DT = 0.1  # seconds per env step (GRF: 10 steps per second, measured)
 
 # GRF's eight directions (actions 1-8: left, top-left, top, top-right, right, bottom-right,
@@ -78,11 +79,14 @@ def ball_flight(ball, ball_vel, p):
     ground, :func:`roll`."""
     airborne = (ball[2] > 1e-6) | (ball_vel[2] > 1e-6)
     xy = ball[:2] + ball_vel[:2]
-    z = ball[2] + ball_vel[2]
     g = p.gravity * DT * DT  # m/step per step
+    z = ball[2] + ball_vel[2] - 0.5 * g  # the exact parabola over the step
     vz = ball_vel[2] - g
     landed = airborne & (z <= 0.0)
-    bounce = -vz * p.bounce - p.bounce_loss * DT
+    # the speed it meets the ground with (the step's end speed would add up to a step of
+    # gravity, enough to keep a ball bouncing for ever)
+    impact = jnp.sqrt(ball_vel[2] ** 2 + 2.0 * g * jnp.maximum(ball[2], 0.0))
+    bounce = impact * p.bounce - p.bounce_loss * DT
     vz = jnp.where(landed, jnp.where(bounce > p.min_bounce * DT, bounce, 0.0), vz)
     z = jnp.maximum(z, 0.0)
     vz = jnp.where(~airborne | (landed & (vz == 0.0)), 0.0, vz)
@@ -98,17 +102,35 @@ def kick_velocity(kind, origin, target, p):
 
     ``kind``: 1 short pass, 2 long pass, 3 high pass, 4 shot. A pass's speed and rise are
     interpolated in the distance to the target from the real engine's measurements at 12,
-    23 and 34 m (``pass_distances``); a shot has one speed and rise. 0 gives zeros."""
+    23 and 34 m (``pass_distances``; a short pass at ``short_pass_distances``); a shot has one speed and rise. 0 gives zeros."""
     d = target - origin
     dist = norm(d)
     at = lambda table: jnp.interp(dist, jnp.asarray(p.pass_distances), jnp.asarray(table))
+    short = lambda table: jnp.interp(dist, jnp.asarray(p.short_pass_distances),
+                                     jnp.asarray(table))
     speed = jnp.select([kind == 1, kind == 2, kind == 3, kind == 4],
-                       [at(p.short_pass_speed), at(p.long_pass_speed), at(p.high_pass_speed),
+                       [short(p.short_pass_speed), at(p.long_pass_speed), at(p.high_pass_speed),
                         p.shot_speed], 0.0)
     rise = jnp.select([kind == 1, kind == 2, kind == 3, kind == 4],
-                      [at(p.short_pass_rise), at(p.long_pass_rise), at(p.high_pass_rise),
+                      [short(p.short_pass_rise), at(p.long_pass_rise), at(p.high_pass_rise),
                        p.shot_rise], 0.0)
     return jnp.concatenate([unit(d) * speed * DT, (rise * DT)[None]])
+
+
+def interception_point(ball, ball_vel, pos, speed, p):
+    """``[P, 2]`` where each player at ``pos`` can first meet a loose ball, and ``[P]`` in how
+    many steps: the earliest of its predicted positions (decaying by ``predict_decay`` a
+    step, for ``PREDICT_STEPS`` steps) that he can reach at ``speed [P]`` metres a step by
+    then, else the last one (and the steps to run there after it).
+    (GRF's designated player runs to where the ball will be, ``AI_GetToBallMovement``.)"""
+    k = jnp.arange(1, PREDICT_STEPS + 1, dtype=jnp.float32)
+    travelled = (1.0 - p.predict_decay**k) / (1.0 - p.predict_decay)
+    path = ball + travelled[:, None] * ball_vel  # [K, 2]
+    gap = norm(path[None] - pos[:, None])  # [P, K]
+    ok = gap <= speed[:, None] * k[None]
+    first = jnp.where(ok.any(1), jnp.argmax(ok, axis=1), PREDICT_STEPS - 1)
+    steps = jnp.where(ok.any(1), first + 1.0, PREDICT_STEPS + gap[:, -1] / speed)
+    return path[first], steps
 
 
 def closest_approach(a, b, points):
