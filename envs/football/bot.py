@@ -52,6 +52,11 @@ def freest(pos, candidates, opponents, exclude):
     return jnp.argmax(jnp.where(candidates == exclude, -jnp.inf, gap))
 
 
+def at_left_feet(ball, ball_vel, pos, p):
+    """A loose ball slower than 2 m/s within ``control_radius`` of a left outfielder."""
+    return (norm(pos[CONTROLLED] - ball).min() < p.control_radius) & (norm(ball_vel) < 0.2)
+
+
 def zone(s, p):
     """``[4, 2]`` the right outfielders' places in their defensive line: ``line_depth``
     goal-side of the averaged ball ``s.focus``, ``line_spacing`` apart across the pitch in the
@@ -67,7 +72,7 @@ def zone(s, p):
     across = jnp.clip(centre + p.line_spacing * (rank - 1.5), -half, half)
     # his man: the attacker of the same rank across the pitch
     man_x = s.pos[CONTROLLED, 0][jnp.argsort(s.pos[CONTROLLED, 1])][rank.astype(jnp.int32)]
-    depth = s.focus[0] + p.line_depth
+    depth = s.focus[0] + jnp.asarray(p.line_depth)
     depth = jnp.where(s.in_play, jnp.maximum(depth, man_x + p.mark_buffer), depth)
     depth = jnp.minimum(depth, p.goal_line * X_M - 4.0)
     return jnp.stack([depth, across], axis=1)
@@ -92,12 +97,11 @@ def decide(s, p, react_draw, pass_draw):
     speed = jnp.full(4, p.sprint_speed)
     meet, meet_steps = interception_point(ball, s.ball_vel[:2], pos[RIGHT_OUTFIELD], speed, p)
     chaser = jnp.argmin(meet_steps)
-    contain = ball + p.contain_distance * unit(goal - ball)
     # A slow loose ball within reach of a left player counts as his (GRF's team possession:
-    # its difficulty-0.05 defenders left a ball lying at an idle left player's feet).
-    at_left_feet = (norm(pos[CONTROLLED] - ball).min() < p.control_radius) & (
-        norm(s.ball_vel[:2]) < 0.2)  # slower than 2 m/s
-    left_ball = (owner_team == 0) | ((s.owner < 0) & at_left_feet)
+    # its difficulty-0.05 defenders mostly left a ball lying at an idle left player's feet).
+    lying = (s.owner < 0) & at_left_feet(ball, s.ball_vel[:2], pos, p)
+    contain = ball + jnp.where(lying, p.contain_loose, p.contain_distance) * unit(goal - ball)
+    left_ball = (owner_team == 0) | lying
     chase = jnp.where(left_ball, contain, jnp.where(s.owner < 0, meet[chaser], ball))
     target_def = zone(s, p).at[chaser].set(chase)
 

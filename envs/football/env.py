@@ -195,8 +195,12 @@ class FootballParams:
     # Reception: per-step chance that a moving outfield player within control_radius of a
     # loose ball's path controls it, per team (measured on GRF 2.10.2's scripted-play
     # records, tools/gfootball/reception.py: about the same at every ball speed).
-    receive_left: float = 0.30
+    receive_left: float = 0.39
     receive_right: float = 0.30
+    # ... and the left player a pass was played to: GRF's intended receivers controlled 84 %
+    # of the passes that came within their reach (59 passes of three policies), at this
+    # engine's 1.3 steps in reach per such pass 0.75 a step (fitted; tools/gfootball/reception.py)
+    receive_target: float = 0.75
     receive_min_speed: float = 0.5  # m/s; measured: a standing player never gets it
     control_height: float = 1.5  # not measured (no headers)
     kick_cooldown: int = 3  # steps the kicker cannot touch his kick (not measured)
@@ -230,11 +234,23 @@ class FootballParams:
     # median 3.8-13.8 m from the nearest attacker under the pass farmer, where man-marking
     # at 2 m put this bot's in every passing lane: tools/gfootball/defence.py.)
     focus_rate: float = 0.067  # 1 / (1.5 s): the mean age of GRF's 3 s average (a guess)
-    line_depth: float = 2.0  # metres; fitted, tools/gfootball/defence.py
+    # metres goal-side of focus, players 6-9 (CF, RM, LB, RB): GRF's four defenders stood a
+    # median -1.7, 0.8, 2.2 and 3.4 m goal-side of a ball lying at an idle carrier's feet
+    # (tools/gfootball/defence.py); the backs hold the deepest of these
+    line_depth: tuple = (0.0, 0.0, 3.4, 3.4)
     line_spacing: float = 6.0  # metres; fitted, tools/gfootball/defence.py
     mark_buffer: float = 4.0  # metres goal-side of his man (GRF's bufferDistance)
+    # A ball lying at a standing left player's feet: the nearest defender stands
+    # contain_loose off (measured: GRF's idle play, median 2.5 m) and takes it with
+    # loose_steal a step (fitted: GRF's bot took the ball in 21 of 60 idle games)
+    contain_loose: float = 2.5
+    loose_steal: float = 0.0009
     press_radius: float = 3.0
     bot_pass_prob: float = 0.05
+    # --- restarts (measured: GRF 2.10.2's scripted-play records, 16 goal kicks and 45
+    # free kicks; tools/gfootball/set_pieces.py), GRF units, agents 0-3 / players 6-9 ---
+    setpiece_left: tuple = ((-0.35, -0.22), (-0.43, -0.075), (-0.43, 0.075), (-0.35, 0.22))
+    goal_kick_right: tuple = ((0.41, 0.23), (0.51, 0.08), (0.51, -0.08), (0.41, -0.23))
     # --- table B.3 ---
     r_out_of_field: float = -0.02
     r_offside_enter: float = -0.04
@@ -270,6 +286,7 @@ class FootballState:
     pending: jax.Array  # kind of the kick being wound up by the carrier (0: none; CONTROL)
     pending_timer: jax.Array  # steps until the ball leaves
     pass_from: jax.Array  # player whose pass is travelling, -1 if none
+    pass_to: jax.Array  # the left player that pass was played to, -1 if none
     pass_offside: jax.Array  # [10] offside when that pass was played
     direction: jax.Array  # [4] the controlled players' sticky direction (0 = none, 1-8)
     sprint: jax.Array  # [4] bool
@@ -383,7 +400,8 @@ class Football(MultiAgentEnv):
             owner=jnp.int32(-1), last_touch=carrier, last_team=jnp.int32(0),
             kick_timer=jnp.int32(0),
             pending=jnp.int32(0), pending_timer=jnp.int32(0),
-            pass_from=jnp.int32(-1), pass_offside=jnp.zeros(N_PLAYERS, bool),
+            pass_from=jnp.int32(-1), pass_to=jnp.int32(-1),
+            pass_offside=jnp.zeros(N_PLAYERS, bool),
             direction=jnp.zeros(N_AGENTS, jnp.int32),
             sprint=jnp.zeros(N_AGENTS, bool), dribble=jnp.zeros(N_AGENTS, bool),
             history=jnp.zeros((N_AGENTS, 4), jnp.int32), bot_dir=jnp.zeros((N_PLAYERS, 2)),
@@ -464,6 +482,7 @@ class Football(MultiAgentEnv):
         owner = jnp.where(kicked, -1, s.owner)
         kick_timer = jnp.where(kicked, p.kick_cooldown, jnp.maximum(s.kick_timer - 1, 0))
         pass_from = jnp.where(is_pass, carrier, jnp.where(kicked, -1, s.pass_from))
+        pass_to = jnp.where(left_kick & is_pass, receiver, jnp.where(kicked, -1, s.pass_to))
         pass_offside = jnp.where(is_pass, s.offside, s.pass_offside)
         last_touch = jnp.where(kicked, carrier, s.last_touch)
         shot_from = jnp.where((left_kick & is_shot & (agents == carrier))[:, None],
@@ -496,7 +515,11 @@ class Football(MultiAgentEnv):
         first = jnp.argmin(jnp.where(eligible, meet_steps, jnp.inf))
         magnet = (owner < 0) & (agents == first + 1) & eligible & (
             norm(s.pos[1:5] - s.ball[:2]) > p.control_radius)
-        want = want.at[1:5].set(jnp.where(magnet[:, None], unit(meet - s.pos[1:5]), want[1:5]))
+        # Once at the meeting point he runs at the ball (GRF's receivers meet it; one who
+        # stood waiting would never control it: standing players do not, measured).
+        toward = jnp.where((norm(meet - s.pos[1:5]) < 1.0)[:, None], s.ball[:2] - s.pos[1:5],
+                           meet - s.pos[1:5])
+        want = want.at[1:5].set(jnp.where(magnet[:, None], unit(toward), want[1:5]))
         sprinting = bot_sprint.at[1:5].set(sprint)
         with_ball = ids == owner
         dribbling = jnp.zeros(N_PLAYERS, bool).at[1:5].set(dribble)
@@ -546,6 +569,7 @@ class Football(MultiAgentEnv):
         ball_speed = norm(jnp.where(kicked, ball_vel, s.ball_vel)[:2]) / DT  # incoming, m/s
         moving = norm(vel) > p.receive_min_speed * DT
         p_take = jnp.where(ids >= 5, p.receive_right, p.receive_left)
+        p_take = jnp.where(ids == pass_to, p.receive_target, p_take)
         fast = ball_speed > 10.0  # a shot or a hard pass
         p_keeper = jnp.where(fast, jnp.minimum(p.save_prob * power, 1.0), 1.0)
         p_take = jnp.where(keeper, p_keeper, jnp.where(moving, p_take, 0.0))
@@ -556,6 +580,12 @@ class Football(MultiAgentEnv):
         beaten = can[bot.RIGHT_GK] & ~tries[bot.RIGHT_GK] & fast
         stun = stun.at[bot.RIGHT_GK].set(jnp.where(beaten, p.keeper_stun, stun[bot.RIGHT_GK]))
         owner = jnp.where(took, taker, owner)
+        # A ball lying at a standing left player's feet: the right player containing it
+        # within contain_loose takes it with loose_steal a step.
+        lying = (owner < 0) & bot.at_left_feet(ball[:2], ball_vel[:2], pos, p)
+        d_right = jnp.where((ids >= 6) & (stun == 0), d_ball, jnp.inf)
+        steal_loose = lying & (d_right.min() < p.contain_loose + 0.5) & (u[17] < p.loose_steal)
+        owner = jnp.where(steal_loose, jnp.argmin(d_right), owner)
         holder = jnp.clip(owner, 0, N_PLAYERS - 1)
         ball = jnp.where(owner >= 0, at_feet(pos, facing, holder, p), ball)
 
@@ -580,6 +610,18 @@ class Football(MultiAgentEnv):
         restart = out | foul
         owner = jnp.where(restart, restart_to, owner)
         game_mode = jnp.where(out, restart_mode, jnp.where(foul, FREE_KICK, NORMAL))
+        # GRF moves players to set-piece places at a restart. At the right team's goal kicks
+        # and free kicks (offside: GRF's commonest restarts here) the left team stands at
+        # setpiece_left, behind the halfway line, and at a goal kick the right outfielders at
+        # goal_kick_right; other restarts move nobody.
+        moved_left = restart & (award == 1) & ((game_mode == GOAL_KICK) | (game_mode == FREE_KICK))
+        moved_left = moved_left | (foul & (team_of(restart_to) == 1))
+        moved_right = restart & (game_mode == GOAL_KICK)
+        spots = lambda xy: jnp.asarray(xy, jnp.float32) * GRF_SCALE
+        pos = pos.at[1:5].set(jnp.where(moved_left, spots(p.setpiece_left), pos[1:5]))
+        pos = pos.at[6:10].set(jnp.where(moved_right, spots(p.goal_kick_right), pos[6:10]))
+        moved = jnp.zeros(N_PLAYERS, bool).at[1:5].set(moved_left).at[6:10].set(moved_right)
+        vel = jnp.where(moved[:, None], 0.0, vel)
         # A carried ball (kept, won or given at a restart) is at the carrier's feet.
         holder = jnp.clip(owner, 0, N_PLAYERS - 1)
         ball = jnp.where(owner >= 0, at_feet(pos, facing, holder, p), ball)
@@ -599,6 +641,7 @@ class Football(MultiAgentEnv):
         lost = pass_done & (pass_from <= 4) & (pass_from >= 1) & (new_team == 1) & ~foul
         passer = pass_from
         pass_from = jnp.where(gained, -1, pass_from)
+        pass_to = jnp.where(gained, -1, pass_to)
         last_team = jnp.where(owner >= 0, new_team, s.last_team)
         offside = offside_flags(pos, ball)
         into_back = backcourt & (team_of(last_touch) == 0)
@@ -623,7 +666,8 @@ class Football(MultiAgentEnv):
             pos=pos, vel=vel, facing=facing, tired=tired, stun=stun, ball=ball,
             ball_vel=ball_vel, owner=owner, last_touch=last_touch, last_team=last_team,
             kick_timer=jnp.where(gained, 0, kick_timer), pending=pending,
-            pending_timer=timer, pass_from=pass_from, pass_offside=pass_offside,
+            pending_timer=timer, pass_from=pass_from, pass_to=pass_to,
+            pass_offside=pass_offside,
             direction=direction, sprint=sprint,
             dribble=dribble & (owner == agents), history=history, bot_dir=bot_dir,
             focus=s.focus + p.focus_rate * (ball[:2] - s.focus), in_play=s.in_play | (owner >= 0),
