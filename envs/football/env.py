@@ -102,6 +102,7 @@ from envs.football.physics import (
     interception_point,
     kick_velocity,
     move_players,
+    separate,
     norm,
     to_grf,
     unit,
@@ -203,6 +204,8 @@ class FootballParams:
     receive_target: float = 0.75
     receive_min_speed: float = 0.5  # m/s; measured: a standing player never gets it
     control_height: float = 1.5  # not measured (no headers)
+    body_gap: float = 0.72  # players never closer (measured: GRF's teammates under the pass
+    # farmer, 0.5 % and 5 % percentiles 0.72 and 0.73 m; here they piled up at 0.05 m)
     kick_cooldown: int = 3  # steps the kicker cannot touch his kick (not measured)
     # --- duels ---
     tackle_radius: float = 1.0  # not measured
@@ -528,6 +531,7 @@ class Football(MultiAgentEnv):
                           jnp.where(sprinting, p.sprint_speed, p.run_speed))
         speed = jnp.where(dribbling & with_ball, p.dribble_speed, speed)
         pos, vel = move_players(s.pos, s.vel, want, speed, sprinting, stun > 0, p)
+        pos = separate(pos, p.body_gap)
         tired = jnp.minimum(s.tired + p.tired_per_metre * norm(pos - s.pos), 0.99)
         facing = jnp.where((norm(vel) > 1e-3)[:, None], unit(vel), s.facing)
 
@@ -585,7 +589,12 @@ class Football(MultiAgentEnv):
         lying = (owner < 0) & bot.at_left_feet(ball[:2], ball_vel[:2], pos, p)
         d_right = jnp.where((ids >= 6) & (stun == 0), d_ball, jnp.inf)
         steal_loose = lying & (d_right.min() < p.contain_loose + 0.5) & (u[17] < p.loose_steal)
-        owner = jnp.where(steal_loose, jnp.argmin(d_right), owner)
+        stealer = jnp.argmin(d_right)
+        owner = jnp.where(steal_loose, stealer, owner)
+        # he steps in to the ball, next to the standing player, who may win it back in a duel
+        # (GRF's contested ball passes to and fro: 2.7 possession changes per 1,000 idle steps)
+        step_in = ball[:2] - p.carry_offset * unit(ball[:2] - pos[stealer])
+        pos = pos.at[stealer].set(jnp.where(steal_loose, step_in, pos[stealer]))
         holder = jnp.clip(owner, 0, N_PLAYERS - 1)
         ball = jnp.where(owner >= 0, at_feet(pos, facing, holder, p), ball)
 

@@ -133,6 +133,16 @@ def interception_point(ball, ball_vel, pos, speed, p):
     return path[first], steps
 
 
+def separate(pos, gap):
+    """``pos [P, 2]`` with every pair closer than ``gap`` pushed apart along the line between
+    them, each half the overlap (one pass: GRF's bodies collide; a point mass would not)."""
+    d = pos[:, None, :] - pos[None, :, :]
+    dist = norm(d)
+    overlap = jnp.where(jnp.eye(pos.shape[0], dtype=bool), 0.0, jnp.maximum(gap - dist, 0.0))
+    away = d / jnp.maximum(dist, 1e-6)[..., None]
+    return pos + 0.5 * jnp.sum(overlap[..., None] * away, axis=1)
+
+
 def closest_approach(a, b, points):
     """Distance of each of ``points [P, 2]`` to the segment ``a -> b`` (the ball's path in
     one step), so that a fast ball cannot pass a player between two steps unseen."""
