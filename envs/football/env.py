@@ -59,7 +59,7 @@ y-unit, both measured) at one step = 0.1 s, with the constants measured on GRF 2
   with ``keeper_tackle``, a left player with ``tackle_left``; against a dribbler half as
   often; a slide reaches ``slide_radius`` and succeeds with ``slide_success``, and a missed
   slide stuns the slider for ``slide_stun`` steps; the keeper holds a fast ball he reaches
-  with ``save_prob``, else is beaten and stunned;
+  with ``save_prob`` (by the distance of the kick it came from), else is beaten and stunned;
 * out of bounds: the ball over a side line or the goal line (not in the goal) goes to the
   nearest outfield player of the other team than the last to touch it (the keeper for a goal
   kick): a throw-in, corner or goal kick, shown in the game-mode one-hot for that step;
@@ -102,6 +102,7 @@ from envs.football.physics import (
     interception_point,
     kick_velocity,
     move_players,
+    rotate,
     separate,
     norm,
     to_grf,
@@ -170,8 +171,8 @@ class FootballParams:
     roll_slow_below: float = 2.0
     pass_distances: tuple = (12.0, 23.0, 34.0)  # receiver distances of the measurements
     # Short passes: the median speed and rise GRF 2.10.2's scripted-play short passes left
-    # with, by the distance to the teammate they went to (164 passes of four policies,
-    # tools/gfootball/pass_target.py); the 12/23/34 m probes above gave 14.8, 23.8, 30.6.
+    # with, by the distance to the player they went to (151 passes of three policies,
+    # tools/gfootball/grf_behaviour.py); the 12/23/34 m probes above gave 14.8, 23.8, 30.6.
     short_pass_distances: tuple = (4.0, 7.0, 10.0, 15.0, 21.5, 30.0, 47.0, 80.0)
     short_pass_speed: tuple = (11.3, 12.4, 13.8, 18.4, 19.3, 23.6, 23.7, 25.3)  # m/s
     short_pass_rise: tuple = (0.9, 0.8, 1.2, 1.7, 2.9, 4.4, 4.8, 5.3)  # vertical m/s
@@ -187,10 +188,12 @@ class FootballParams:
     high_pass_delay: int = 4
     pass_error: float = 0.04  # radians, uniform half-width (not measured)
     pass_reach: float = 80.0  # metres along the passer's direction from which the receiver
-    # rating measures (GRF's AI_GetPass "manual target"); fitted to the teammate GRF 2.10.2's
-    # short passes went to (tools/gfootball/pass_target.py: 85 % of the pass farmer's, 93 % of
-    # farm_forward's predicted, against 27 % and 49 % by facing and distance)
+    # rating measures (GRF's AI_GetPass "manual target"); fitted to the player GRF 2.10.2's
+    # short passes went to (tools/gfootball/grf_behaviour.py: it predicts 81 % of the pass
+    # farmer's and 93 % of farm_forward's, the old facing rule 27 % and 49 %)
     shot_error: float = 0.15  # radians, uniform half-width (not measured)
+    shot_turn: float = 0.314  # radians (0.1 pi): GRF's largest turn of a shot from the
+    # shooter's input direction toward its auto-aimed one (humanoid.cpp, maxDeviationAngle)
     control_radius: float = 0.6  # possession registers at 0.46-0.53 m
     predict_decay: float = 0.93  # measured rolling factor a step at 8-15 m/s
     # Reception: per-step chance that a moving outfield player within control_radius of a
@@ -198,9 +201,10 @@ class FootballParams:
     # records, tools/gfootball/reception.py: about the same at every ball speed).
     receive_left: float = 0.39
     receive_right: float = 0.30
-    # ... and the left player a pass was played to: GRF's intended receivers controlled 84 %
-    # of the passes that came within their reach (59 passes of three policies), at this
-    # engine's 1.3 steps in reach per such pass 0.75 a step (fitted; tools/gfootball/reception.py)
+    # ... and the left player a pass was played to: GRF's intended receivers controlled 82 %
+    # of the passes that came within their reach (51 passes of three policies), at this
+    # engine's 1.3 steps in reach per such pass 0.75 a step (fitted;
+    # tools/gfootball/grf_behaviour.py)
     receive_target: float = 0.75
     receive_min_speed: float = 0.5  # m/s; measured: a standing player never gets it
     control_height: float = 1.5  # not measured (no headers)
@@ -221,9 +225,12 @@ class FootballParams:
     keeper_out: float = 3.0
     keeper_rush: float = 12.0
     keeper_tackle: float = 0.3  # per step in reach: fits 8/10 runs at the keeper lost
-    save_prob: float = 0.5  # he holds a fast ball he reaches, at 0.05; fitted: GRF's
-    # dribble-and-shoot policy scores 4.3 goals from 8.7 shots per 1,000 steps
-    # (tests/data/grf_scripted_play.json)
+    # He holds a fast ball he reaches with save_prob, by the distance (m) from the goal of
+    # the kick it came from, at 0.05; fitted to GRF 2.10.2's scripted-play shots, which went in
+    # 0.71 of the time from inside 16.5 m (21 shots), 0.42 from 16.5-22 m (26), 0.04 from
+    # 22-30 m (28), never from further (28) (tools/gfootball/grf_behaviour.py)
+    save_distances: tuple = (14.0, 19.0, 26.0, 35.0)
+    save_prob: tuple = (0.17, 0.51, 0.91, 1.0)
     keeper_stun: int = 5
     react_min: float = 0.5
     contain_distance: float = 5.0  # measured: under the scripted policies GRF's nearest
@@ -235,13 +242,14 @@ class FootballParams:
     # contains or chases it. (GRF's team AI shifts a formation with the ball's position
     # averaged over 2-3.5 s, teamAIcontroller.cpp; its difficulty-0.05 defenders stood a
     # median 3.8-13.8 m from the nearest attacker under the pass farmer, where man-marking
-    # at 2 m put this bot's in every passing lane: tools/gfootball/defence.py.)
+    # at 2 m put this bot's in every passing lane: tools/gfootball/grf_behaviour.py.)
     focus_rate: float = 0.067  # 1 / (1.5 s): the mean age of GRF's 3 s average (a guess)
     # metres goal-side of focus, players 6-9 (CF, RM, LB, RB): GRF's four defenders stood a
     # median -1.7, 0.8, 2.2 and 3.4 m goal-side of a ball lying at an idle carrier's feet
-    # (tools/gfootball/defence.py); the backs hold the deepest of these
+    # (tools/gfootball/grf_behaviour.py); the backs hold the deepest of these
     line_depth: tuple = (0.0, 0.0, 3.4, 3.4)
-    line_spacing: float = 6.0  # metres; fitted, tools/gfootball/defence.py
+    line_spacing: float = 6.0  # metres across: GRF's idle defenders stood 0.9, 6.2, 12.3
+    # and 17.9 m across from the ball (tools/gfootball/grf_behaviour.py)
     mark_buffer: float = 4.0  # metres goal-side of his man (GRF's bufferDistance)
     # A ball lying at a standing left player's feet: the nearest defender stands
     # contain_loose off (measured: GRF's idle play, median 2.5 m) and takes it with
@@ -250,9 +258,11 @@ class FootballParams:
     loose_steal: float = 0.0009
     press_radius: float = 3.0
     bot_pass_prob: float = 0.05
-    # --- restarts (measured: GRF 2.10.2's scripted-play records, 16 goal kicks and 45
-    # free kicks; tools/gfootball/set_pieces.py), GRF units, agents 0-3 / players 6-9 ---
-    setpiece_left: tuple = ((-0.35, -0.22), (-0.43, -0.075), (-0.43, 0.075), (-0.35, 0.22))
+    # --- restarts the right team takes: where GRF 2.10.2 puts the left outfielders (agents
+    # 0-3) at a free kick (43) and a goal kick (16), and the right ones (players 6-9) at a
+    # goal kick; GRF units, medians (tools/gfootball/grf_behaviour.py) ---
+    free_kick_left: tuple = ((-0.37, -0.22), (-0.46, -0.07), (-0.46, 0.07), (-0.37, 0.22))
+    goal_kick_left: tuple = ((-0.34, -0.23), (-0.40, -0.08), (-0.40, 0.08), (-0.34, 0.23))
     goal_kick_right: tuple = ((0.41, 0.23), (0.51, 0.08), (0.51, -0.08), (0.41, -0.23))
     # --- table B.3 ---
     r_out_of_field: float = -0.02
@@ -290,6 +300,7 @@ class FootballState:
     pending_timer: jax.Array  # steps until the ball leaves
     pass_from: jax.Array  # player whose pass is travelling, -1 if none
     pass_to: jax.Array  # the left player that pass was played to, -1 if none
+    kick_distance: jax.Array  # metres from the right goal of the last kick's origin
     pass_offside: jax.Array  # [10] offside when that pass was played
     direction: jax.Array  # [4] the controlled players' sticky direction (0 = none, 1-8)
     sprint: jax.Array  # [4] bool
@@ -403,7 +414,7 @@ class Football(MultiAgentEnv):
             owner=jnp.int32(-1), last_touch=carrier, last_team=jnp.int32(0),
             kick_timer=jnp.int32(0),
             pending=jnp.int32(0), pending_timer=jnp.int32(0),
-            pass_from=jnp.int32(-1), pass_to=jnp.int32(-1),
+            pass_from=jnp.int32(-1), pass_to=jnp.int32(-1), kick_distance=jnp.float32(0.0),
             pass_offside=jnp.zeros(N_PLAYERS, bool),
             direction=jnp.zeros(N_AGENTS, jnp.int32),
             sprint=jnp.zeros(N_AGENTS, bool), dribble=jnp.zeros(N_AGENTS, bool),
@@ -475,6 +486,17 @@ class Football(MultiAgentEnv):
         far_post = jnp.where(keeper_y >= origin[1], -0.6, 0.6) * p.goal_half_width * Y_M
         is_shot = kind == bot.SHOT
         aim = jnp.where(is_shot, goal.at[1].set(far_post), aim_pass)
+        # GRF turns a shot toward the goal by at most shot_turn from the shooter's direction
+        # (his sticky direction, his facing without one): a shot from out wide while
+        # running straight at the goal line goes wide.
+        agent = jnp.clip(carrier - 1, 0, N_AGENTS - 1)
+        heading = unit(jnp.where(s.direction[agent] > 0,
+                                 jnp.asarray(DIRECTIONS)[s.direction[agent]], s.facing[carrier]))
+        to_aim = aim - origin
+        turn = jnp.arctan2(heading[0] * to_aim[1] - heading[1] * to_aim[0], heading @ to_aim)
+        shot_dir = rotate(heading, jnp.clip(turn, -p.shot_turn, p.shot_turn))
+        aim = jnp.where(is_shot & (carrier >= 1) & (carrier <= 4),
+                        origin + norm(to_aim) * shot_dir, aim)
         angle = jnp.where(is_shot, p.shot_error, p.pass_error) * (2.0 * u[11] - 1.0)
         rel = aim - origin
         c, sn = jnp.cos(angle), jnp.sin(angle)
@@ -486,6 +508,7 @@ class Football(MultiAgentEnv):
         kick_timer = jnp.where(kicked, p.kick_cooldown, jnp.maximum(s.kick_timer - 1, 0))
         pass_from = jnp.where(is_pass, carrier, jnp.where(kicked, -1, s.pass_from))
         pass_to = jnp.where(left_kick & is_pass, receiver, jnp.where(kicked, -1, s.pass_to))
+        kick_distance = jnp.where(kicked, norm(origin - goal), s.kick_distance)
         pass_offside = jnp.where(is_pass, s.offside, s.pass_offside)
         last_touch = jnp.where(kicked, carrier, s.last_touch)
         shot_from = jnp.where((left_kick & is_shot & (agents == carrier))[:, None],
@@ -575,7 +598,9 @@ class Football(MultiAgentEnv):
         p_take = jnp.where(ids >= 5, p.receive_right, p.receive_left)
         p_take = jnp.where(ids == pass_to, p.receive_target, p_take)
         fast = ball_speed > 10.0  # a shot or a hard pass
-        p_keeper = jnp.where(fast, jnp.minimum(p.save_prob * power, 1.0), 1.0)
+        save = jnp.interp(kick_distance, jnp.asarray(p.save_distances),
+                          jnp.asarray(p.save_prob))
+        p_keeper = jnp.where(fast, jnp.minimum(save * power, 1.0), 1.0)
         p_take = jnp.where(keeper, p_keeper, jnp.where(moving, p_take, 0.0))
         # Each tries on his own; the nearest to the path of those who manage it has it.
         tries = can & (u[N_SHARED:] < p_take)
@@ -621,13 +646,15 @@ class Football(MultiAgentEnv):
         game_mode = jnp.where(out, restart_mode, jnp.where(foul, FREE_KICK, NORMAL))
         # GRF moves players to set-piece places at a restart. At the right team's goal kicks
         # and free kicks (offside: GRF's commonest restarts here) the left team stands at
-        # setpiece_left, behind the halfway line, and at a goal kick the right outfielders at
-        # goal_kick_right; other restarts move nobody.
+        # free_kick_left / goal_kick_left, behind the halfway line, and at a goal kick the
+        # right outfielders at goal_kick_right; other restarts move nobody.
         moved_left = restart & (award == 1) & ((game_mode == GOAL_KICK) | (game_mode == FREE_KICK))
         moved_left = moved_left | (foul & (team_of(restart_to) == 1))
         moved_right = restart & (game_mode == GOAL_KICK)
         spots = lambda xy: jnp.asarray(xy, jnp.float32) * GRF_SCALE
-        pos = pos.at[1:5].set(jnp.where(moved_left, spots(p.setpiece_left), pos[1:5]))
+        left_spots = jnp.where(game_mode == GOAL_KICK, spots(p.goal_kick_left),
+                               spots(p.free_kick_left))
+        pos = pos.at[1:5].set(jnp.where(moved_left, left_spots, pos[1:5]))
         pos = pos.at[6:10].set(jnp.where(moved_right, spots(p.goal_kick_right), pos[6:10]))
         moved = jnp.zeros(N_PLAYERS, bool).at[1:5].set(moved_left).at[6:10].set(moved_right)
         vel = jnp.where(moved[:, None], 0.0, vel)
@@ -676,6 +703,7 @@ class Football(MultiAgentEnv):
             ball_vel=ball_vel, owner=owner, last_touch=last_touch, last_team=last_team,
             kick_timer=jnp.where(gained, 0, kick_timer), pending=pending,
             pending_timer=timer, pass_from=pass_from, pass_to=pass_to,
+            kick_distance=kick_distance,
             pass_offside=pass_offside,
             direction=direction, sprint=sprint,
             dribble=dribble & (owner == agents), history=history, bot_dir=bot_dir,

@@ -133,6 +133,12 @@ def interception_point(ball, ball_vel, pos, speed, p):
     return path[first], steps
 
 
+def rotate(v, angle):
+    """``v [2]`` turned counter-clockwise by ``angle`` radians."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
 def separate(pos, gap):
     """``pos [P, 2]`` with every pair closer than ``gap`` pushed apart along the line between
     them, each half the overlap (one pass: GRF's bodies collide; a point mass would not)."""
