@@ -2,14 +2,15 @@
 
 The paper's right team is GRF's built-in C++ AI at difficulty 0.05. This module implements
 behaviour of the same kind in its own way, as measured on the real engine at that
-difficulty (``docs/football-engine-measurements.md``): defenders do not press a carrier to
-contact but stand ``contain_distance`` goal-side of him (a standing carrier was never
-tackled; one running into a defender lost the ball 9 times in 10), and leave a loose ball
-nearer a left player than any of them alone (GRF's team possession); the others mark the left
-attacker of the same role goal-side; the keeper holds the ball-goal line and rushes a carrier
-who comes within ``keeper_rush``, and moves across to where a ball flying at the goal will
-cross the line (so that far shots are easier to save); a right carrier sprints for the left
-goal (the backcourt end comes first) and passes to the freest teammate with probability
+difficulty (``docs/football-engine-measurements.md``): the outfielder who can meet a loose
+ball first runs to where he meets it; a carrier is contained from ``contain_distance``
+goal-side (a standing carrier was never tackled; one running into a defender lost the ball 9
+times in 10) and a ball lying at a standing left player's feet from ``contain_loose``; the
+others hold a zonal line (:func:`zone`) that follows the ball's averaged position, each
+keeping goal-side of his man once the ball is in play; the keeper holds the ball-goal line
+and rushes a carrier who comes within ``keeper_rush``, and moves across to where a ball
+flying at the goal will cross the line; a right carrier sprints for the left goal (the
+backcourt end comes first) and passes to the freest teammate with probability
 ``bot_pass_prob`` a step while a left player is within ``press_radius``; the keeper with the
 ball passes out long.
 The left goalkeeper stays at his goal: the half court's play ends before reaching him.

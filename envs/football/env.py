@@ -43,17 +43,21 @@ y-unit, both measured) at one step = 0.1 s, with the constants measured on GRF 2
   per metre and, as measured, neither recovers nor slows a player within an episode;
 * a kick button starts a wind-up: the ball leaves 5 steps later (4 for a high pass) if the
   carrier still has it, at the speed and rise the real engine gave at the receiver's
-  distance (interpolated between 12, 23 and 34 m), with a small angular error; a shot flies
-  at 30 m/s toward the far side of the goal from the keeper, with a larger error;
+  distance, with a small angular error; the receiver is the player GRF's own rating picks
+  (:func:`pass_receiver`: the passer's direction decides, the keeper is a candidate), led by
+  GRF's estimate of the pass's duration; a shot flies at 30 m/s toward the far side of the
+  goal from the keeper, turned at most ``shot_turn`` from the shooter's direction, with a
+  larger error;
 * a loose ball flies (gravity, quadratic drag, GRF's bounce) or rolls (the fitted
   ``v' = v - (0.0062 v^2 + 0.117)`` m/s a step); an outfield player who is moving and whose
   distance to its path is within ``control_radius`` (0.6 m), while it is low enough, controls
-  it with ``receive_left`` / ``receive_right`` a step (measured on GRF; a standing player
-  never does, as in GRF); the nearest of those who manage it has it; the kicker not for 3
-  steps; a new carrier cannot kick for ``control_delay`` steps (GRF's ball control);
+  it with ``receive_left`` / ``receive_right`` a step, the pass's intended receiver with
+  ``receive_target`` (measured on GRF; a standing player never does, as in GRF); the nearest
+  of those who manage it has it; the kicker not for 3 steps; a new carrier cannot kick for
+  ``control_delay`` steps (GRF's ball control); players keep ``body_gap`` apart;
 * GRF's ball "magnet": while the ball is loose, the left player who can meet it first runs
   to where he meets it, whatever his action says (the real engine does this for its
-  designated player), unless he is already within reach;
+  designated player), unless he is already within reach, and runs at the ball once there;
 * duels: a right defender within ``tackle_radius`` of a left carrier wins the ball with
   ``tackle_right`` a step (fitted to the measured 9 in 10 runs at a defender lost), the keeper
   with ``keeper_tackle``, a left player with ``tackle_left``; against a dribbler half as
@@ -62,18 +66,19 @@ y-unit, both measured) at one step = 0.1 s, with the constants measured on GRF 2
   with ``save_prob`` (by the distance of the kick it came from), else is beaten and stunned;
 * out of bounds: the ball over a side line or the goal line (not in the goal) goes to the
   nearest outfield player of the other team than the last to touch it (the keeper for a goal
-  kick): a throw-in, corner or goal kick, shown in the game-mode one-hot for that step;
+  kick): a throw-in, corner or goal kick, shown in the game-mode one-hot for that step; at
+  the right team's goal kicks and free kicks the players stand where GRF puts them;
 * offside: a left outfield player is offside when beyond both the ball and the second-last
   right player; receiving a pass played while he was offside is a foul, and the right team
   gets the ball (a free kick).
 
 Where this differs from GRF (besides being a 2-D point-mass model with a ball height):
 
-* no animations beyond the kick wind-up and the control delay, no body contact, fouls other
-  than offside, cards, headers, ball spin or the "knock-on" of dribble plus sprint; restarts
-  are immediate and nobody is teleported (GRF moves every player at a set piece); "game
-  mode" is normal except on the step of a restart;
-* passes pick their receiver by facing and distance, not by GRF's engine heuristics;
+* no animations beyond the kick wind-up and the control delay, no body contact beyond the
+  gap, fouls other than offside, cards, headers, ball spin or the "knock-on" of dribble plus
+  sprint; restarts are immediate, and only goal kicks and the right team's free kicks move
+  players (GRF moves every player at every set piece); "game mode" is normal except on the
+  step of a restart;
 * the opponent is :mod:`.bot`, not GRF's C++ AI; ``opponent_strength`` (0.05, the paper's
   difficulty) scales the bot's tackles, saves and reactions by GRF's stat factor
   ``0.3 + 0.7 s`` relative to 0.05, but is not calibrated beyond the measurements at 0.05;
@@ -102,9 +107,9 @@ from envs.football.physics import (
     interception_point,
     kick_velocity,
     move_players,
+    norm,
     rotate,
     separate,
-    norm,
     to_grf,
     unit,
 )
@@ -419,7 +424,8 @@ class Football(MultiAgentEnv):
             direction=jnp.zeros(N_AGENTS, jnp.int32),
             sprint=jnp.zeros(N_AGENTS, bool), dribble=jnp.zeros(N_AGENTS, bool),
             history=jnp.zeros((N_AGENTS, 4), jnp.int32), bot_dir=jnp.zeros((N_PLAYERS, 2)),
-            focus=ball[:2], in_play=jnp.bool_(False), game_mode=jnp.int32(NORMAL), step=jnp.int32(0))
+            focus=ball[:2], in_play=jnp.bool_(False), game_mode=jnp.int32(NORMAL),
+            step=jnp.int32(0))
         return self.observe(state, params), state
 
     # -- masks -----------------------------------------------------------------------------

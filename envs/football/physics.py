@@ -102,7 +102,8 @@ def kick_velocity(kind, origin, target, p):
 
     ``kind``: 1 short pass, 2 long pass, 3 high pass, 4 shot. A pass's speed and rise are
     interpolated in the distance to the target from the real engine's measurements at 12,
-    23 and 34 m (``pass_distances``; a short pass at ``short_pass_distances``); a shot has one speed and rise. 0 gives zeros."""
+    23 and 34 m (``pass_distances``; a short pass's at ``short_pass_distances``); a shot has
+    one speed and rise. 0 gives zeros."""
     d = target - origin
     dist = norm(d)
     at = lambda table: jnp.interp(dist, jnp.asarray(p.pass_distances), jnp.asarray(table))
