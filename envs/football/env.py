@@ -175,12 +175,13 @@ class FootballParams:
     roll_slow: float = 0.16  # m/s per step below roll_slow_below
     roll_slow_below: float = 2.0
     pass_distances: tuple = (12.0, 23.0, 34.0)  # receiver distances of the measurements
-    # Short passes: the median speed and rise GRF 2.10.2's scripted-play short passes left
-    # with, by the distance to the player they went to (151 passes of three policies,
-    # tools/gfootball/grf_behaviour.py); the 12/23/34 m probes above gave 14.8, 23.8, 30.6.
-    short_pass_distances: tuple = (4.0, 7.0, 10.0, 15.0, 21.5, 30.0, 47.0, 80.0)
-    short_pass_speed: tuple = (11.3, 12.4, 13.8, 18.4, 19.3, 23.6, 23.7, 25.3)  # m/s
-    short_pass_rise: tuple = (0.9, 0.8, 1.2, 1.7, 2.9, 4.4, 4.8, 5.3)  # vertical m/s
+    # Short passes: the median speed and rise over the step after leaving of GRF 2.10.2's
+    # scripted-play short passes, by the median distance to the player they went to (175
+    # passes of four policies, tools/gfootball/grf_behaviour.py; GRF's own ball velocity as
+    # they leave is up to 0.5 m/s higher in both)
+    short_pass_distances: tuple = (4.3, 6.2, 10.4, 14.8, 20.2, 29.3, 39.3, 82.4)
+    short_pass_speed: tuple = (11.3, 12.6, 13.6, 18.4, 19.2, 23.3, 23.7, 25.3)  # m/s
+    short_pass_rise: tuple = (0.9, 0.8, 1.2, 1.7, 2.9, 4.5, 4.8, 5.3)  # vertical m/s
     long_pass_speed: tuple = (16.1, 27.6, 30.6)
     long_pass_rise: tuple = (1.6, 3.1, 5.9)
     high_pass_speed: tuple = (12.6, 18.1, 24.9)

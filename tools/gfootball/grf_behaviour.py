@@ -50,8 +50,10 @@ def short_passes(rec):
     """One dict per short pass (the ball leaving a left carrier who pressed 11 within
     ``sp.KICK_WINDOW`` steps, faster than ``sp.KICK_SPEED``): the episode's rows, the last
     owned row ``t``, passer ``o`` (1-4), the player ``target`` (0-4) it went to (-1 if none
-    within ``AIM_TOLERANCE``), its ``distance`` (m), ``speed`` and ``rise`` (m/s) and the
-    next owner ``new`` (-1 if none)."""
+    within ``AIM_TOLERANCE``), its ``distance`` (m), ``speed`` and ``rise`` (m/s, the position
+    change over the step after it leaves, gravity's step included), GRF's own
+    ``engine_speed`` and ``engine_rise`` (its ``ball_direction`` on the first loose row, as
+    ``measure.py``'s probes read it; NaN without it) and the next owner ``new``."""
     out, owner = [], _owner(rec)
     for e in np.unique(rec["episode"]):
         idx = np.flatnonzero(rec["episode"] == e)
@@ -68,6 +70,8 @@ def short_passes(rec):
             if not (leaves and t - pressed[o] < sp.KICK_WINDOW):
                 continue
             v = (ball[t + 2, :2] - ball[t + 1, :2]) * XY
+            # GRF's own ball velocity on the first loose row, where the records have it
+            bdir = rec["ball_direction"][idx[t + 1]] * 10.0 if "ball_direction" in rec else None
             err = [math.inf if m == o else abs(_wrap(_angle(left[t, m] - left[t, o]) - _angle(v)))
                    for m in range(5)]
             target = int(np.argmin(err)) if min(err) < AIM_TOLERANCE else -1
@@ -77,6 +81,9 @@ def short_passes(rec):
                             if target >= 0 else math.nan,
                             speed=float(np.linalg.norm(v)) * 10.0,
                             rise=float(ball[t + 2, 2] - ball[t + 1, 2]) * 10.0,
+                            engine_speed=math.nan if bdir is None else float(
+                                np.linalg.norm(bdir[:2] * XY)),
+                            engine_rise=math.nan if bdir is None else float(bdir[2]),
                             new=int(own[t + 1 + later[0]]) if len(later) else -1,
                             end=t + 1 + (later[0] if len(later) else len(idx) - t - 2)))
             pressed[o] = -10**9
@@ -144,9 +151,10 @@ def pass_speeds(recs, bins=(0, 5, 8, 12, 18, 25, 35, 60, 100)):
     for lo, hi in zip(bins[:-1], bins[1:], strict=True):
         m = (d >= lo) & (d < hi)
         if m.any():
-            out.append((lo, hi, int(m.sum()), float(np.median(d[m])),
-                        float(np.median([p["speed"] for p, k in zip(ps, m, strict=True) if k])),
-                        float(np.median([p["rise"] for p, k in zip(ps, m, strict=True) if k]))))
+            inside = [p for p, k in zip(ps, m, strict=True) if k]
+            med = [float(np.median([p[key] for p in inside]))
+                   for key in ("speed", "rise", "engine_speed", "engine_rise")]
+            out.append((lo, hi, int(m.sum()), float(np.median(d[m])), *med))
     return out
 
 
@@ -249,9 +257,12 @@ def main(folder):
             reach = "  ".join(f"{r:.0f} m {row[r]:.2f}" for r in row if isinstance(r, float))
             print(f"  {name:16s} n={row['n']:3d}  pass_reach {reach}  |  facing rule "
                   f"{row['facing']:.2f}")
-    print("\nshort passes by distance to their target: n, median distance, speed, rise (m/s)")
-    for lo, hi, n, d, v, r in pass_speeds(moving):
-        print(f"  {lo:3.0f}-{hi:<3.0f} m: n={n:3d}  d {d:5.1f}  speed {v:5.1f}  rise {r:4.1f}")
+    print("\nshort passes by distance to their target: n, median distance, speed and rise over "
+          "the step after leaving (m/s), the engine's own velocity then")
+    passing = {k: v for k, v in recs.items() if k != "idle"}
+    for lo, hi, n, d, v, r, ev, er in pass_speeds(passing):
+        print(f"  {lo:3.0f}-{hi:<3.0f} m: n={n:3d}  d {d:5.1f}  speed {v:5.1f}  rise {r:4.1f}  "
+              f"|  engine {ev:5.1f}, {er:4.1f}")
     print("\nintended receivers: passes within their reach, share controlled, steps in reach")
     for name, (n, share, steps) in intended_receivers(moving).items():
         print(f"  {name:16s} n={n:3d}  controlled {share:.2f}  steps in reach {steps:.2f}")
