@@ -456,3 +456,82 @@ def test_pass_and_shot_travel_times_match_the_real_engine(action):
     # (GRF reports a 5-frame average of its ball), the shot 3 steps at 0.4 (GRF's slows sooner).
     for d, real in zip((0.2, 0.4), REAL_TRAVEL[action], strict=True):
         assert abs(reached[d] - real) <= 3, (action, d, reached, real)
+
+
+# -- issue 51's mechanisms, hand-worked -----------------------------------------------------
+
+
+def test_bodies_are_pushed_apart_to_the_gap():
+    from envs.football.physics import separate
+
+    pos = jnp.array([[0.0, 0.0], [0.2, 0.0], [10.0, 10.0]])
+    out = np.asarray(separate(pos, 0.72))
+    # each of the pair moves half the 0.52 m overlap along the line between them
+    np.testing.assert_allclose(out[0], [-0.26, 0.0], atol=1e-6)
+    np.testing.assert_allclose(out[1], [0.46, 0.0], atol=1e-6)
+    np.testing.assert_allclose(out[2], [10.0, 10.0])
+
+
+def test_a_lofted_ball_lands_on_its_parabola_then_rolls():
+    from envs.football.physics import ball_flight, roll
+
+    ball, vel = jnp.zeros(3), jnp.array([2.0, 0.0, 0.29])  # 20 m/s, rising at 2.9 m/s
+    heights, speeds = [], []
+    for _ in range(30):
+        ball, vel = ball_flight(ball, vel, PARAMS)
+        heights.append(float(ball[2]))
+        speeds.append(float(jnp.linalg.norm(vel[:2])) * 10.0)
+    # the exact parabola: up 2.9^2 / (2 g) = 0.429 m, down after 2 x 2.9 / g = 0.59 s
+    assert abs(max(heights[:6]) - 2.9**2 / (2 * 9.81)) < 0.01
+    assert heights[5] == 0.0 and heights[4] > 0.0
+    # one bounce at 0.62 x 2.9 - 0.6 = 1.2 m/s, the next below 0.5 m/s: then it rolls
+    assert all(h == 0.0 for h in heights[12:])
+    for a, b in zip(speeds[12:-1], speeds[13:], strict=True):
+        assert abs(b - float(roll(a, PARAMS))) < 1e-3
+
+
+def test_the_receiver_rating_follows_the_passers_direction():
+    from envs.football.env import pass_receiver
+
+    # CF (player 1) at x 30 m; RM 5 m behind him; LB ahead and 5 m across; RB far away.
+    left = np.array([[30.0, 0.0], [25.0, 0.0], [35.0, 5.0], [30.0, 30.0]]) / np.asarray(GRF_SCALE)
+    back = place(left=left, owner=1, direction=jnp.array([LEFT, 0, 0, 0]))
+    # running back (direction left): the point 80 m along it is 4 m from the keeper at
+    # -54 m: rating 0.8 (4/70)^0.8 + 0 = 0.08, against RM's 0.8 (75 m off, clipped) + 0
+    assert int(pass_receiver(back, jnp.int32(1), PARAMS)) == 0
+    ahead = back.replace(direction=jnp.array([RIGHT, 0, 0, 0]))
+    # running forward: LB 75 m from the point (0.8) and 45 degrees off (0.25) beats RM and
+    # the keeper, both straight behind (0.8 + 1.0)
+    assert int(pass_receiver(ahead, jnp.int32(1), PARAMS)) == 3
+
+
+def test_a_shot_turns_at_most_shot_turn_from_the_shooters_direction():
+    # CF out wide at (0.75, -0.3), running right (+x), shoots: the goal is ~60 degrees off his
+    # direction, so the shot leaves at shot_turn = 0.314 rad (0.1 pi) toward it (no error
+    # drawn).
+    s = place(left=[[0.75, -0.3], [0.5, 0.2], [0.4, -0.2], [0.4, 0.3]], owner=1,
+              direction=jnp.array([RIGHT, 0, 0, 0]))
+    params = PARAMS.replace(shot_error=0.0)
+    for t in range(KICK + 1):
+        before = s
+        _, s, _, _, info = STEP(jax.random.key(t), s, jnp.array([SHOT if t == 0 else IDLE,
+                                                              IDLE, IDLE, IDLE]), params)
+        if float(info["shots"]) == 1.0:
+            break
+    assert float(info["shots"]) == 1.0 and int(before.owner) == 1
+    v = np.asarray(s.ball_vel[:2])
+    assert abs(np.arctan2(v[1], v[0]) - 0.314) < 1e-5
+
+
+def test_the_left_team_stands_behind_halfway_at_the_right_teams_free_kick():
+    right = [[0.7, -0.4], [0.6, -0.4], [0.55, 0.4], [0.5, 0.4]]
+    s = place(left=[[0.6, 0.0], [0.85, 0.02], [0.3, -0.3], [0.3, 0.3]], right=right)
+    sure = PARAMS.replace(receive_left=1.0, receive_target=1.0)  # the offside RM takes it
+    for t in range(40):
+        _, s, _, _, _ = STEP(jax.random.key(t), s, jnp.array([HIGH_PASS if t == 0 else IDLE,
+                                                              IDLE, IDLE, IDLE]), sure)
+        if int(s.game_mode) == FREE_KICK:
+            break
+    assert int(s.game_mode) == FREE_KICK and int(s.owner) >= 6
+    np.testing.assert_allclose(np.asarray(to_grf(s.pos[1:5])), np.asarray(PARAMS.free_kick_left),
+                               atol=1e-5)
