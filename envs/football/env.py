@@ -505,9 +505,7 @@ class Football(MultiAgentEnv):
         aim = jnp.where(is_shot & (carrier >= 1) & (carrier <= 4),
                         origin + norm(to_aim) * shot_dir, aim)
         angle = jnp.where(is_shot, p.shot_error, p.pass_error) * (2.0 * u[11] - 1.0)
-        rel = aim - origin
-        c, sn = jnp.cos(angle), jnp.sin(angle)
-        aim = origin + jnp.stack([c * rel[0] - sn * rel[1], sn * rel[0] + c * rel[1]])
+        aim = origin + rotate(aim - origin, angle)
         left_kick = kicked & (carrier >= 1) & (carrier <= 4)
         is_pass = kicked & ~is_shot
         ball_vel = jnp.where(kicked, kick_velocity(kind, origin, aim, p), s.ball_vel)

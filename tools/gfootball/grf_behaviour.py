@@ -26,16 +26,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import reception  # noqa: E402
 import scripted_play as sp  # noqa: E402
 
-XY = np.array([sp.X_M, sp.Y_M])  # metres per GRF unit
+XY = reception.XY  # metres per GRF unit
+_owner = reception._owner  # 0-4 left, 5-9 right, -1 loose
 # Sticky direction flags 0-7 = actions 1-8, as unit vectors in metres (y down the screen).
 _DIRS = np.array([(-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0), (1, 1), (0, 1), (-1, 1)], float)
 _DIRS /= np.linalg.norm(_DIRS, axis=1, keepdims=True)
 AIM_TOLERANCE = math.radians(8.0)  # a pass "went to" the player within this of its direction
-
-
-def _owner(rec):
-    return np.where(rec["ball_owned_team"] < 0, -1,
-                    rec["ball_owned_team"] * 5 + rec["ball_owned_player"])
 
 
 def _angle(v):
